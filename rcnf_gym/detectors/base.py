@@ -1,0 +1,207 @@
+"""One interface for every anomaly detector, and self-contained checkpoint files.
+
+A detector fits on a :class:`~rcnf_gym.data.windows.WindowDataset`, scores window batches (one float
+per window, higher = more anomalous), calibrates one threshold per task and saves itself to a single
+file: ``torch.save`` of a dict with ``kind``, ``format_version``, ``config``, ``state_dict``,
+``vocabulary``, ``normalization``, ``thresholds``, ``calibration`` and ``package_version``.
+:func:`load` reads such a file and hands it to the detector class registered for its ``kind``.
+
+Torch is imported only inside the functions that need it, so ``import rcnf_gym.detectors`` stays light.
+"""
+
+from __future__ import annotations
+
+import abc
+import importlib
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from rcnf_gym.data.windows import WindowDataset
+
+FORMAT_VERSION = 1
+"""Version of the checkpoint layout this code writes; files with a larger version are refused."""
+
+REQUIRED_KEYS = ("kind", "format_version", "config", "state_dict")
+
+_REGISTRY: dict[str, str] = {"rcnf": "rcnf_gym.detectors.rcnf.detector:RCNFDetector"}
+
+
+class CheckpointError(ValueError):
+    """A file that is not a usable detector checkpoint (corrupt, truncated, wrong kind or version)."""
+
+
+def register_detector(kind: str, target: str) -> None:
+    """Make :func:`load` build ``kind`` checkpoints with ``target`` (``"module:Class"``, imported lazily)."""
+    if ":" not in target:
+        raise ValueError(f"target must look like 'package.module:Class'; got {target!r}")
+    _REGISTRY[kind] = target
+
+
+def _resolve(kind: str) -> type[Detector]:
+    if kind not in _REGISTRY:
+        raise CheckpointError(f"unknown detector kind {kind!r}; known kinds: {sorted(_REGISTRY)}")
+    module, _, name = _REGISTRY[kind].partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
+    """``torch.save`` to a temporary file beside ``path``, then ``os.replace``: readers never see half a file."""
+    import torch
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_checkpoint(path: str | os.PathLike, kind: str | None = None) -> dict[str, Any]:
+    """Read and check a checkpoint dict; ``kind`` (if given) must match the file's.
+
+    Raises ``FileNotFoundError`` for a missing file and :class:`CheckpointError` for anything that is
+    not a checkpoint this version can read.
+    """
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no detector checkpoint at {str(path)!r}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for damaged files
+        raise CheckpointError(
+            f"{str(path)!r} is not a readable detector checkpoint (corrupt or truncated?): {type(e).__name__}: {e}"
+        ) from e
+    if not isinstance(ckpt, Mapping) or any(k not in ckpt for k in REQUIRED_KEYS):
+        have = sorted(ckpt) if isinstance(ckpt, Mapping) else type(ckpt).__name__
+        raise CheckpointError(
+            f"{str(path)!r} is not a detector checkpoint: needs keys {REQUIRED_KEYS}; has {have}"
+        )
+    version = ckpt["format_version"]
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise CheckpointError(
+            f"{str(path)!r} has checkpoint format_version {version!r}, newer than this rcnf-gym reads "
+            f"({FORMAT_VERSION}); it was written by rcnf-gym {ckpt.get('package_version', '?')}: upgrade rcnf-gym"
+        )
+    if kind is not None and ckpt["kind"] != kind:
+        raise CheckpointError(
+            f"{str(path)!r} is a {ckpt['kind']!r} checkpoint, not {kind!r}; use rcnf_gym.detectors.load(path)"
+        )
+    return dict(ckpt)
+
+
+def load(path: str | os.PathLike) -> Detector:
+    """Load any detector checkpoint, dispatching on its ``kind``.
+
+    >>> load("no/such/model.pt")
+    Traceback (most recent call last):
+    ...
+    FileNotFoundError: no detector checkpoint at 'no/such/model.pt'
+    """
+    ckpt = read_checkpoint(path)
+    return _resolve(ckpt["kind"]).from_checkpoint(ckpt)
+
+
+class Detector(abc.ABC):
+    """Base class of every detector: fit, score, calibrate, threshold, save, load.
+
+    Subclasses set ``kind``, implement :meth:`fit`, :meth:`score`, :meth:`checkpoint` (what goes in the
+    file besides the common keys) and :meth:`from_checkpoint`.
+    """
+
+    kind: ClassVar[str]
+
+    def __init__(self) -> None:
+        self.thresholds: dict[str, float] = {}
+        self.calibration: dict[str, Any] = {}
+
+    @abc.abstractmethod
+    def fit(self, train: WindowDataset, val: WindowDataset | None = None, **kw: Any) -> Detector:
+        """Fit on normal windows (and report on ``val``); returns ``self``."""
+
+    @abc.abstractmethod
+    def score(self, batch: Mapping[str, Any]) -> np.ndarray:
+        """Anomaly scores, float64 of shape ``(B,)``, higher = more anomalous."""
+
+    @abc.abstractmethod
+    def checkpoint(self) -> dict[str, Any]:
+        """The detector's own checkpoint entries: at least ``config`` and ``state_dict``."""
+
+    @classmethod
+    @abc.abstractmethod
+    def from_checkpoint(cls, ckpt: Mapping[str, Any]) -> Detector:
+        """Rebuild a detector from a dict read by :func:`read_checkpoint`."""
+
+    def resolve_task(self, task: str) -> str:
+        """The task key for ``task`` (a key, or a prompt the detector knows); override to map prompts."""
+        return task
+
+    def score_dataset(self, dataset: WindowDataset, batch_size: int = 256) -> tuple[np.ndarray, list[str]]:
+        """Scores of every window in ``dataset`` and their task keys."""
+        from rcnf_gym.data.windows import iter_batches
+
+        scores, tasks = [], []
+        for batch in iter_batches(dataset, batch_size):
+            scores.append(self.score(batch))
+            tasks += [self.resolve_task(k) for k in batch["task"]]
+        return (np.concatenate(scores) if scores else np.zeros(0)), tasks
+
+    def calibrate(
+        self, s1: WindowDataset, s2: WindowDataset, alpha: float = 0.05, batch_size: int = 256
+    ) -> dict[str, float]:
+        """Set ``self.thresholds`` to Upper_T = mu_T + Q_{1-alpha}(D_T) per task (see :mod:`.calibration`)."""
+        from rcnf_gym.detectors.calibration import task_thresholds
+
+        sc1, t1 = self.score_dataset(s1, batch_size)
+        sc2, t2 = self.score_dataset(s2, batch_size)
+        self.thresholds = task_thresholds(sc1, t1, sc2, t2, alpha=alpha)
+        self.calibration = {"alpha": float(alpha), "n_s1": len(sc1), "n_s2": len(sc2)}
+        return dict(self.thresholds)
+
+    def threshold(self, task: str) -> float:
+        """The calibrated threshold of ``task`` (key or known prompt)."""
+        if not self.thresholds:
+            raise RuntimeError(f"{type(self).__name__} has no thresholds yet: call calibrate(s1, s2) first")
+        key = self.resolve_task(task)
+        if key not in self.thresholds:
+            raise KeyError(f"no threshold for task {task!r}; calibrated tasks: {sorted(self.thresholds)}")
+        return self.thresholds[key]
+
+    def save(self, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:
+        """Write the detector to one self-contained checkpoint file, atomically (``extra``: more entries)."""
+        from rcnf_gym import __version__
+
+        ckpt = {
+            **(extra or {}),
+            "vocabulary": None,
+            "normalization": None,
+            **self.checkpoint(),
+            "kind": self.kind,
+            "format_version": FORMAT_VERSION,
+            "thresholds": {str(k): float(v) for k, v in self.thresholds.items()},
+            "calibration": dict(self.calibration),
+            "package_version": __version__,
+        }
+        return atomic_torch_save(ckpt, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Detector:
+        """Load a checkpoint of this detector's kind (use :func:`load` for any kind)."""
+        return cls.from_checkpoint(read_checkpoint(path, kind=cls.kind))
+
+    def _restore_common(self, ckpt: Mapping[str, Any]) -> None:
+        self.thresholds = {str(k): float(v) for k, v in (ckpt.get("thresholds") or {}).items()}
+        self.calibration = dict(ckpt.get("calibration") or {})
