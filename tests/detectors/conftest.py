@@ -41,3 +41,22 @@ def toy_windows():
         return ArrayWindowDataset.from_episodes(eps, window=window, prompts=prompts)
 
     return make
+
+
+TINY = dict(window=6, num_points=8, flow_steps=2, hidden=16, heads=2)
+
+
+@pytest.fixture(scope="session")
+def tiny_data():
+    """The two toy tasks in windows of T=6, N=8 (shared: do not modify it)."""
+    eps = toy_episodes({"task_right": 0.0, "task_up": np.pi / 2}, 4, 16, TINY["num_points"], seed=0)
+    prompts = {"task_right": "move the objects right", "task_up": "move the objects up"}
+    return ArrayWindowDataset.from_episodes(eps, window=TINY["window"], prompts=prompts)
+
+
+@pytest.fixture(scope="session")
+def tiny_detector(tiny_data):
+    """An RCNFDetector trained for 2 epochs on ``tiny_data`` (shared: restore what a test changes)."""
+    from rcnf_gym.detectors.rcnf.detector import RCNFDetector
+
+    return RCNFDetector(**TINY).fit(tiny_data, epochs=2, batch_size=32, progress=False)

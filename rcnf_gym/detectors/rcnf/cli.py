@@ -1,0 +1,147 @@
+"""``rcnf-gym train`` and ``rcnf-gym calibrate``: argparse subcommands for RC-NF.
+
+``rcnf_gym/cli.py`` adds them with ``add_train_parser(subparsers)`` / ``add_calibrate_parser(subparsers)``
+and runs ``args.func(args)`` (an exit code). Both read the demonstrations through
+``rcnf_gym.data.demos.open_window_splits(path, window, stride)``, which returns a mapping of split name
+to :class:`~rcnf_gym.data.windows.WindowDataset` with the splits ``train``, ``val``, ``calib1`` and
+``calib2`` (disjoint sets of successful episodes). Heavy imports happen inside the commands.
+
+>>> import argparse
+>>> parser = argparse.ArgumentParser(prog="rcnf-gym")
+>>> sub = parser.add_subparsers()
+>>> _ = add_train_parser(sub), add_calibrate_parser(sub)
+>>> args = parser.parse_args(["train", "--data", "demos.h5", "--epochs", "3"])
+>>> args.epochs, str(args.out), args.func.__name__
+(3, 'runs/rcnf', 'run_train')
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from rcnf_gym.detectors.rcnf.config import ABLATIONS, RCNFConfig
+
+_DEFAULTS = RCNFConfig()
+
+
+def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``train``: fit RC-NF on the ``train`` split (``val`` for validation), then calibrate."""
+    p = subparsers.add_parser(
+        "train",
+        help="train RC-NF on successful demonstrations",
+        description="Maximum-likelihood training of RC-NF with the two-stage BalancedHardSampler schedule. "
+        "Writes OUT/last.pt every epoch (resume with --resume), OUT/model.pt, OUT/history.json, OUT/loss.png.",
+    )
+    p.add_argument("--data", type=Path, required=True, help="HDF5 demonstrations file")
+    p.add_argument("--out", type=Path, default=Path("runs/rcnf"), help="output folder (default: runs/rcnf)")
+    p.add_argument("--window", type=int, default=_DEFAULTS.window, help="frames per window T (default: 12)")
+    p.add_argument("--stride", type=int, default=1, help="frames between consecutive windows (default: 1)")
+    p.add_argument("--epochs", type=int, default=100)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument(
+        "--stage2-epoch", type=int, default=None, help="first BalancedHardSampler epoch (default: epochs/2)"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt if it exists")
+    p.add_argument(
+        "--ablation", choices=list(ABLATIONS), default="full", help="a Table 2 variant (default: full)"
+    )
+    p.add_argument(
+        "--hidden", type=int, default=_DEFAULTS.hidden, help="RCPQNet width (default: %(default)s)"
+    )
+    p.add_argument("--flow-steps", type=int, default=_DEFAULTS.flow_steps, help="K (default: 12)")
+    p.add_argument(
+        "--alpha", type=float, default=0.05, help="calibration level after training (default: 0.05)"
+    )
+    p.add_argument("--no-calibrate", action="store_true", help="skip calibration on calib1/calib2")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_train)
+    return p
+
+
+def add_calibrate_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``calibrate``: per-task thresholds Upper_T = mu_T + Q_{1-alpha}(D_T) into a checkpoint."""
+    p = subparsers.add_parser(
+        "calibrate",
+        help="set per-task thresholds of a trained detector",
+        description="Upper_T = mu_T + Q_{1-alpha}(D_T) per task: mu_T the mean score on split calib1, "
+        "D_T the deviations from it on calib2. Stores the thresholds in the checkpoint.",
+    )
+    p.add_argument("--model", type=Path, default=Path("runs/rcnf/model.pt"), help="detector checkpoint")
+    p.add_argument("--data", type=Path, required=True, help="HDF5 demonstrations file")
+    p.add_argument("--stride", type=int, default=1)
+    p.add_argument("--alpha", type=float, default=0.05)
+    p.add_argument("--out", type=Path, default=None, help="where to write (default: overwrite --model)")
+    p.set_defaults(func=run_calibrate)
+    return p
+
+
+def _splits(path: Path, window: int, stride: int) -> Mapping[str, Any]:
+    from rcnf_gym.data.demos import open_window_splits
+
+    if not path.is_file():
+        raise SystemExit(f"error: no demonstrations file at {str(path)!r} (make one with `rcnf-gym collect`)")
+    return open_window_splits(path, window, stride)
+
+
+def _print_thresholds(det: Any) -> None:
+    alpha = det.calibration.get("alpha")
+    print(f"thresholds (alpha={alpha}):")
+    for key, value in sorted(det.thresholds.items()):
+        print(f"  {value:10.4f}  {key}")
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from rcnf_gym.detectors.rcnf.detector import RCNFDetector
+
+    splits = _splits(args.data, args.window, args.stride)
+    train, val = splits["train"], splits.get("val")
+    num_points = len(train[0]["points"][0])  # N is set by the data (the env's points per window)
+    cfg = RCNFConfig.ablation(
+        args.ablation,
+        window=args.window,
+        num_points=num_points,
+        hidden=args.hidden,
+        flow_steps=args.flow_steps,
+    )
+    det = RCNFDetector(cfg, device=args.device)
+    print(
+        f"training RC-NF ({args.ablation}) on {len(train)} windows of {len(train.tasks)} tasks -> {args.out}"
+    )
+    det.fit(
+        train,
+        val,
+        out_dir=args.out,
+        resume=args.resume,
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        stage2_epoch=args.stage2_epoch,
+        seed=args.seed,
+        device=args.device,
+        progress=not args.no_progress,
+    )
+    if not args.no_calibrate and "calib1" in splits and "calib2" in splits:
+        det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
+        det.save(args.out / "model.pt")
+        _print_thresholds(det)
+    print(f"wrote {args.out / 'model.pt'}")
+    return 0
+
+
+def run_calibrate(args: argparse.Namespace) -> int:
+    from rcnf_gym.detectors import load
+
+    det = load(args.model)
+    window = getattr(getattr(det, "config", None), "window", _DEFAULTS.window)
+    splits = _splits(args.data, window, args.stride)
+    det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
+    out = det.save(args.out or args.model)
+    _print_thresholds(det)
+    print(f"wrote {out}")
+    return 0

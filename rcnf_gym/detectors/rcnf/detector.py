@@ -1,0 +1,180 @@
+"""``RCNFDetector``: the RC-NF flow behind the common :class:`~rcnf_gym.detectors.base.Detector` interface.
+
+The score of a window is its negative log-likelihood under the flow, in nats per number
+(``-log p(x | s, tau) / (T * N * 2)``): one float per window, higher = more anomalous, comparable
+across window and point-set sizes. Scoring runs a TorchScript-traced, frozen copy of the flow
+(about 2x faster at batch 1 on a CPU than eager PyTorch; same numbers to float32 rounding).
+
+>>> import numpy as np
+>>> from rcnf_gym.data.windows import ArrayWindowDataset
+>>> rng = np.random.default_rng(0)
+>>> ds = ArrayWindowDataset(rng.normal(size=(8, 4, 3, 2)), rng.normal(size=(8, 4, 16)), ["a"] * 8)
+>>> det = RCNFDetector(window=4, num_points=3, flow_steps=1, hidden=8).fit(ds, epochs=1, progress=False)
+>>> det.score(ds.get_batch([0, 1])).shape
+(2,)
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+
+from rcnf_gym.data.windows import WindowDataset
+from rcnf_gym.detectors.base import Detector
+from rcnf_gym.detectors.rcnf.config import RCNFConfig
+from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
+from rcnf_gym.detectors.rcnf.flow import RCNF
+from rcnf_gym.detectors.rcnf.inputs import StateNorm, prepare
+
+
+class _NLL(torch.nn.Module):
+    def __init__(self, flow: RCNF) -> None:
+        super().__init__()
+        self.flow = flow
+
+    def forward(self, x: torch.Tensor, s: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+        return self.flow.nll(x, s, tau)
+
+
+class RCNFDetector(Detector):
+    """Robot-conditioned normalizing flow detector (paper Sec. 3).
+
+    Build with an :class:`RCNFConfig` or its fields as keywords (``RCNFDetector(hidden=64)``), then
+    :meth:`fit` on normal windows; ``jit=False`` scores with the eager module instead of a traced one.
+    """
+
+    kind = "rcnf"
+
+    def __init__(
+        self, config: RCNFConfig | None = None, *, device: str = "cpu", jit: bool = True, **config_kw: Any
+    ) -> None:
+        super().__init__()
+        config = config or RCNFConfig()
+        self.config = config.replace(**config_kw) if config_kw else config
+        self.device = torch.device(device)
+        self.jit = jit
+        self.model: RCNF | None = None
+        self.vocab: TaskVocabulary | None = None
+        self.norm: StateNorm | None = None
+        self.history: list[dict[str, Any]] = []
+        self._scorer: torch.nn.Module | None = None
+
+    # -- building -----------------------------------------------------------------------------
+    def build(self, vocab: TaskVocabulary, norm: StateNorm, seed: int = 0) -> RCNFDetector:
+        """Create a fresh (untrained) flow for ``vocab`` and ``norm``; weights depend only on ``seed``."""
+        if vocab.dim != self.config.window:
+            raise ValueError(f"task embeddings have dim {vocab.dim}; the window is T={self.config.window}")
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.model = RCNF(self.config).to(self.device)
+        self.vocab, self.norm = vocab, norm
+        self.invalidate()
+        return self
+
+    def invalidate(self) -> None:
+        """Drop the traced scorer (call after changing the weights in place)."""
+        self._scorer = None
+
+    def _require(self) -> tuple[RCNF, TaskVocabulary, StateNorm]:
+        if self.model is None or self.vocab is None or self.norm is None:
+            raise RuntimeError("RCNFDetector is not fitted: call fit(train) or rcnf_gym.detectors.load(path)")
+        return self.model, self.vocab, self.norm
+
+    def to(self, device: str | torch.device) -> RCNFDetector:
+        """Move the flow to ``device`` (``"cpu"`` or ``"cuda"``)."""
+        self.device = torch.device(device)
+        if self.model is not None:
+            self.model.to(self.device)
+        self.invalidate()
+        return self
+
+    # -- Detector interface -------------------------------------------------------------------
+    def fit(self, train: WindowDataset, val: WindowDataset | None = None, **kw: Any) -> RCNFDetector:
+        """Maximum-likelihood training; keywords go to :class:`~rcnf_gym.detectors.rcnf.train.TrainConfig`
+        (``epochs``, ``batch_size``, ``lr``, ``seed``, ``device`` ...) plus ``out_dir`` and ``resume``."""
+        from rcnf_gym.detectors.rcnf.train import fit_rcnf
+
+        fit_rcnf(self, train, val, **kw)
+        return self
+
+    def inputs(self, batch: Mapping[str, Any]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The flow's input tensors for ``batch`` (checked: shapes, finiteness, known tasks)."""
+        model, vocab, norm = self._require()
+        return prepare(batch, self.config, vocab, norm, self.device)
+
+    def score(self, batch: Mapping[str, Any]) -> np.ndarray:
+        """Negative log-likelihood per number of each window, float64 ``(B,)``; higher = more anomalous."""
+        x, s, tau = self.inputs(batch)
+        with torch.inference_mode():
+            nll = self.scorer()(x, s, tau)
+        return nll.to("cpu", torch.float64).numpy()
+
+    def scorer(self) -> torch.nn.Module:
+        """The module that maps ``(x, s, tau)`` to scores: traced and frozen when ``jit`` (built once)."""
+        model, _, _ = self._require()
+        model.eval()
+        if self._scorer is None:
+            self._scorer = _NLL(model)
+            if self.jit:
+                self._scorer = self._trace(self._scorer) or self._scorer
+        return self._scorer
+
+    def _trace(self, module: torch.nn.Module) -> torch.nn.Module | None:
+        cfg = self.config
+        g = torch.Generator().manual_seed(0)
+        example = (
+            torch.rand(1, cfg.window, cfg.num_points, 2, generator=g).mul(2).sub(1),
+            torch.randn(1, cfg.window, cfg.state_dim, generator=g),
+            torch.randn(1, cfg.window, generator=g),
+        )
+        example = tuple(t.to(self.device) for t in example)
+        try:
+            with warnings.catch_warnings(), torch.no_grad():
+                warnings.simplefilter("ignore")  # torch.jit is deprecated but still the fastest CPU path
+                traced = torch.jit.freeze(torch.jit.trace(module.eval(), example, check_trace=False))
+                traced(*example)
+            return traced
+        except Exception as e:  # a torch without TorchScript: score eagerly
+            warnings.warn(f"could not trace the RC-NF flow ({e}); scoring with eager PyTorch", stacklevel=3)
+            return None
+
+    def resolve_task(self, task: str) -> str:
+        _, vocab, _ = self._require()
+        return vocab.resolve(task)
+
+    @property
+    def tasks(self) -> list[str]:
+        """Task keys this detector knows."""
+        return list(self._require()[1].keys)
+
+    def checkpoint(self) -> dict[str, Any]:
+        model, vocab, norm = self._require()
+        return {
+            "config": self.config.to_dict(),
+            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+            "vocabulary": vocab.to_dict(),
+            "normalization": norm.to_dict(),
+            "history": list(self.history),
+        }
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: Mapping[str, Any], device: str = "cpu") -> RCNFDetector:
+        det = cls(RCNFConfig.from_dict(dict(ckpt["config"])), device=device)
+        det.restore(ckpt)
+        return det
+
+    def restore(self, ckpt: Mapping[str, Any]) -> None:
+        """Load weights, vocabulary, normalisation, thresholds and history from a checkpoint dict."""
+        config = RCNFConfig.from_dict(dict(ckpt["config"]))
+        if config != self.config:
+            raise ValueError(f"checkpoint config {config} differs from this detector's {self.config}")
+        self.build(TaskVocabulary.from_dict(ckpt["vocabulary"]), StateNorm.from_dict(ckpt["normalization"]))
+        assert self.model is not None
+        self.model.load_state_dict(ckpt["state_dict"])
+        self.model.eval()
+        self.history = list(ckpt.get("history") or [])
+        self._restore_common(ckpt)
