@@ -1,0 +1,24 @@
+"""LIBERO-10 scenes as gymnasium environments (``Libero10-v0``) and their point-set observations.
+
+Heavy modules (robosuite, MuJoCo) load only when an env is made.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from rcnf_gym.envs.registration import register_envs
+from rcnf_gym.envs.tasks import LIBERO10_TASKS, TaskSpec, resolve_task, task_names
+
+if TYPE_CHECKING:
+    from rcnf_gym.envs.libero_env import LiberoEnv
+
+__all__ = ["LIBERO10_TASKS", "LiberoEnv", "TaskSpec", "register_envs", "resolve_task", "task_names"]
+
+
+def __getattr__(name: str):
+    if name == "LiberoEnv":
+        from rcnf_gym.envs.libero_env import LiberoEnv
+
+        return LiberoEnv
+    raise AttributeError(f"module 'rcnf_gym.envs' has no attribute {name!r}")

@@ -1,0 +1,107 @@
+"""Steps/s of LiberoEnv (geometry and segmentation points) against the raw LIBERO env, per task.
+
+Both are stepped with the same random actions, in alternating blocks in one process so that
+machine noise hits them alike; the figure that matters is the ratio. Also the mean reset time.
+
+    python benchmarks/env_speed.py [--tasks 0 5] [--steps 200]
+
+Writes benchmarks/results/env_speed.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from rcnf_gym.envs.libero_env import NOOP_ACTION, LiberoEnv
+from rcnf_gym.envs.libero_scene import load_init_states, make_raw_env
+from rcnf_gym.envs.tasks import LIBERO10_TASKS
+
+OUT = Path(__file__).parent / "results"
+
+
+def time_blocks(step_fns: dict, actions: np.ndarray, block: int) -> dict[str, float]:
+    """Seconds per step for each stepping function, run in alternating blocks of ``block`` steps."""
+    spent = dict.fromkeys(step_fns, 0.0)
+    for start in range(0, len(actions), block):
+        for name, fn in step_fns.items():
+            t0 = time.perf_counter()
+            for a in actions[start : start + block]:
+                fn(a)
+            spent[name] += time.perf_counter() - t0
+    return {name: s / len(actions) for name, s in spent.items()}
+
+
+def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
+    spec = LIBERO10_TASKS[index]
+    raw = make_raw_env(spec, offscreen=False)
+    raw.env.reset()
+    raw.set_init_state(load_init_states(spec)[0])
+    for _ in range(15):
+        raw.step(NOOP_ACTION)
+    geometry = LiberoEnv(task=index, horizon=None)
+    segmentation = LiberoEnv(task=index, point_source="segmentation", horizon=None)
+    for env in (geometry, segmentation):
+        env.reset(seed=0, options={"init_state_id": 0})
+    actions = np.random.default_rng(index).uniform(-0.3, 0.3, (steps, 7))
+    per_step = time_blocks(
+        {"raw": raw.step, "geometry": geometry.step, "segmentation": segmentation.step}, actions, block
+    )
+    t0 = time.perf_counter()
+    for s in range(resets):
+        geometry.reset(seed=s)
+    reset_s = (time.perf_counter() - t0) / resets
+    for env in (raw, geometry, segmentation):
+        env.close()
+    return {
+        "task": index,
+        "raw_steps_per_s": 1 / per_step["raw"],
+        "geometry_steps_per_s": 1 / per_step["geometry"],
+        "segmentation_steps_per_s": 1 / per_step["segmentation"],
+        "geometry_overhead": per_step["geometry"] / per_step["raw"] - 1,
+        "segmentation_overhead": per_step["segmentation"] / per_step["raw"] - 1,
+        "reset_s": reset_s,
+    }
+
+
+def to_markdown(rows: list[dict]) -> str:
+    lines = [
+        "| task | raw LIBERO steps/s | LiberoEnv geometry steps/s | overhead | LiberoEnv segmentation steps/s | overhead | reset s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['task']} | {r['raw_steps_per_s']:.1f} | {r['geometry_steps_per_s']:.1f} | "
+            f"{100 * r['geometry_overhead']:+.1f}% | {r['segmentation_steps_per_s']:.1f} | "
+            f"{100 * r['segmentation_overhead']:+.1f}% | {r['reset_s']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--tasks", type=int, nargs="*", default=list(range(10)))
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--block", type=int, default=25)
+    parser.add_argument("--resets", type=int, default=10)
+    args = parser.parse_args()
+    rows = [
+        bench_task(i, args.steps, args.block, args.resets)
+        for i in tqdm(args.tasks, desc="tasks", unit="task")
+    ]
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "env_speed.json").write_text(json.dumps(rows, indent=2))
+    table = to_markdown(rows)
+    (OUT / "env_speed.md").write_text(table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,57 @@
+"""``rcnf-gym`` command line: one subcommand per job (rollout, ...)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def _rollout(args: argparse.Namespace) -> int:
+    """Roll out one LIBERO-10 task with zero or random actions and print what the env returns."""
+    import numpy as np
+
+    from rcnf_gym.envs.libero_env import LiberoEnv
+
+    env = LiberoEnv(task=args.task, point_source=args.point_source)
+    rng = np.random.default_rng(args.seed)
+    obs, info = env.reset(seed=args.seed)
+    print(f"task {info['task_index']}: {info['task_prompt']!r} (init state {info['init_state_id']})")
+    print(f"obs: robot_state {obs['robot_state'].shape}, points {obs['points'].shape}")
+    for step in range(args.steps):
+        action = rng.uniform(-1, 1, 7) if args.actions == "random" else np.zeros(7)
+        obs, reward, terminated, truncated, info = env.step(action)
+        if step % max(1, args.steps // 5) == 0 or terminated or truncated:
+            eef = obs["robot_state"][9:12]
+            book = {k: np.round(v[:3], 3).tolist() for k, v in info["object_poses"].items()}
+            print(
+                f"step {step:4d} reward {reward} success {info['is_success']} eef {np.round(eef, 3).tolist()} objects {book}"
+            )
+        if terminated or truncated:
+            break
+    env.close()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rcnf-gym", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("rollout", help=_rollout.__doc__)
+    p.add_argument(
+        "--task", default="5", help="index 0-9, LIBERO task name or prompt (default: 5, the book task)"
+    )
+    p.add_argument("--steps", type=int, default=50)
+    p.add_argument("--actions", choices=("zero", "random"), default="random")
+    p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_rollout)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,290 @@
+"""``LiberoEnv``: any of the ten LIBERO-10 tasks as one ``gymnasium.Env``.
+
+Observations hold the robot state and the object point sets the detectors read; ``info`` holds
+the privileged state the scripted experts and the anomaly wrappers read.
+
+>>> import gymnasium as gym, rcnf_gym
+>>> env = gym.make("Libero10-v0", task=5)  # doctest: +SKIP
+>>> obs, info = env.reset(seed=0)  # doctest: +SKIP
+>>> obs["points"].shape, obs["robot_state"].shape  # doctest: +SKIP
+((64, 2), (16,))
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rcnf_gym.envs.libero_scene import (
+    ModelSnapshot,
+    load_init_states,
+    make_raw_env,
+    prepare_environment,
+    seeded_global_numpy,
+)
+from rcnf_gym.envs.points import GeometryPointSource, PointLayout, SegmentationPointSource, split_points
+from rcnf_gym.envs.tasks import TaskSpec, resolve_task
+
+ROBOT_STATE_DIM = 16  # joint positions 7, gripper qpos 2, eef position 3, eef quaternion (xyzw) 4
+ROBOT_STATE_KEYS = ("robot0_joint_pos", "robot0_gripper_qpos", "robot0_eef_pos", "robot0_eef_quat")
+POINT_SOURCES = ("geometry", "segmentation")
+RESET_OPTIONS = ("init_state_id",)
+NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)  # hold the pose, gripper open
+
+
+class LiberoEnv(gym.Env):
+    """A LIBERO-10 scene with OSC_POSE actions and point-set observations.
+
+    Args:
+        task: index 0-9, LIBERO task name, or language prompt.
+        point_source: ``"geometry"`` (projected collision-geom grid, no rendering) or
+            ``"segmentation"`` (grid-sampled MuJoCo segmentation masks).
+        num_points: N, split evenly over the task's objects of interest.
+        include_rgb: add the upright agentview image as ``obs["rgb"]``.
+        camera_name, camera_height, camera_width: the camera the points and images come from.
+        render_mode: ``None`` or ``"rgb_array"`` (the agentview camera).
+        horizon: ``truncated`` after this many steps (lerobot/OpenVLA's libero_10 horizon); ``None``
+            leaves it to a ``TimeLimit`` wrapper (as ``gym.make`` adds from the registered spec).
+        terminate_on_success: end the episode when LIBERO's own success predicate holds.
+        settle_steps: no-op steps after loading an init state (objects start above their support).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        task: int | str = 0,
+        point_source: str = "geometry",
+        num_points: int = 64,
+        include_rgb: bool = False,
+        camera_name: str = "agentview",
+        camera_height: int = 128,
+        camera_width: int = 128,
+        render_mode: str | None = None,
+        horizon: int | None = 520,
+        terminate_on_success: bool = True,
+        settle_steps: int = 15,
+    ) -> None:
+        self.spec_task: TaskSpec = resolve_task(task)
+        if point_source not in POINT_SOURCES:
+            raise ValueError(f"point_source={point_source!r}; expected one of {POINT_SOURCES}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")
+        if not isinstance(num_points, int | np.integer) or num_points < len(self.spec_task.objects):
+            raise ValueError(f"num_points={num_points!r}; expected an int >= {len(self.spec_task.objects)}")
+        for name, value in (("camera_height", camera_height), ("camera_width", camera_width)):
+            if not isinstance(value, int | np.integer) or value < 8:
+                raise ValueError(f"{name}={value!r}; expected an int >= 8")
+        if horizon is not None and (not isinstance(horizon, int | np.integer) or horizon < 1):
+            raise ValueError(f"horizon={horizon!r}; expected a positive int or None")
+        if not isinstance(settle_steps, int | np.integer) or settle_steps < 0:
+            raise ValueError(f"settle_steps={settle_steps!r}; expected an int >= 0")
+        self.point_source_name = point_source
+        self.include_rgb = bool(include_rgb)
+        self.camera_name, self.camera_height, self.camera_width = (
+            camera_name,
+            int(camera_height),
+            int(camera_width),
+        )
+        self.render_mode = render_mode
+        self.horizon = None if horizon is None else int(horizon)
+        self.terminate_on_success = bool(terminate_on_success)
+        self.settle_steps = int(settle_steps)
+
+        prepare_environment()
+        offscreen = include_rgb or render_mode is not None or point_source == "segmentation"
+        self.init_states = load_init_states(self.spec_task)
+        self.libero = make_raw_env(self.spec_task, offscreen, self.camera_height, self.camera_width)
+        self.sim = self.libero.sim
+        self.model = self.sim.model._model
+        self.snapshot = ModelSnapshot(self.model)
+        self._build_point_source(int(num_points))
+        self._init_privileged_handles()
+
+        self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
+        obs_spaces: dict[str, spaces.Space] = {
+            "robot_state": spaces.Box(-np.inf, np.inf, (ROBOT_STATE_DIM,), np.float32),
+            "points": spaces.Box(-1.0, 1.0, (self.num_points, 2), np.float32),
+        }
+        if self.include_rgb:
+            obs_spaces["rgb"] = spaces.Box(0, 255, (self.camera_height, self.camera_width, 3), np.uint8)
+        self.observation_space = spaces.Dict(obs_spaces)
+        self.init_state_id = -1
+        self.elapsed_steps = 0
+        self._raw_obs: dict[str, np.ndarray] = {}
+        self._closed = False
+
+    # ------------------------------------------------------------------ set-up
+    def _build_point_source(self, num_points: int) -> None:
+        import mujoco
+
+        body_ids = []
+        for obj in self.spec_task.objects:
+            body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, obj.body)
+            if body_id < 0:
+                raise ValueError(
+                    f"body {obj.body!r} of object {obj.name!r} not in the {self.spec_task.name} scene"
+                )
+            body_ids.append(body_id)
+        counts = split_points(num_points, len(body_ids))
+        self.layout = PointLayout(self.spec_task.object_names, tuple(body_ids), tuple(counts))
+        self.num_points = num_points
+        source_cls = GeometryPointSource if self.point_source_name == "geometry" else SegmentationPointSource
+        self.point_source = source_cls(
+            self.sim, self.layout, self.camera_name, self.camera_height, self.camera_width
+        )
+
+    def _init_privileged_handles(self) -> None:
+        import mujoco
+
+        env = self.libero.env
+        self.pose_bodies = {
+            name: int(env.obj_body_id[name]) for name in (*env.objects_dict, *env.fixtures_dict)
+        }
+        self.articulation_qpos_adr = {}
+        for j in range(self.model.njnt):
+            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j)
+            if self.model.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE) and not (
+                name.startswith(("robot0_", "gripper0_"))
+            ):
+                self.articulation_qpos_adr[name] = int(self.model.jnt_qposadr[j])
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._check_open()
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset options {unknown}; expected keys among {list(RESET_OPTIONS)}")
+        if options.get("init_state_id") is None:
+            init_state_id = int(self.np_random.integers(len(self.init_states)))
+        else:
+            init_state_id = options["init_state_id"]
+            if isinstance(init_state_id, bool) or not isinstance(init_state_id, int | np.integer):
+                raise ValueError(
+                    f"init_state_id={init_state_id!r}; expected an int in [0, {len(self.init_states)})"
+                )
+            if not 0 <= int(init_state_id) < len(self.init_states):
+                raise ValueError(
+                    f"init_state_id={init_state_id}; expected an int in [0, {len(self.init_states)})"
+                )
+        self.init_state_id = int(init_state_id)
+        self.snapshot.restore()
+        # LIBERO places fixtures (caddy, basket, stove ...) with the global NumPy RNG at reset; seed
+        # it from np_random so the same seed gives the same scene, and leave the global state as it was.
+        with seeded_global_numpy(int(self.np_random.integers(2**31))):
+            self.libero.env.reset()
+        self._clear_solver_state()
+        self._raw_obs = self.libero.set_init_state(self.init_states[self.init_state_id])
+        success = False
+        for _ in range(self.settle_steps):
+            self._raw_obs, _, success, _ = self.libero.step(NOOP_ACTION)
+        if self.settle_steps == 0:
+            success = bool(self.libero.check_success())
+        if hasattr(self.point_source, "reset"):
+            self.point_source.reset()
+        self.elapsed_steps = 0
+        obs, point_info = self._observe()
+        return obs, self._info(bool(success), point_info)
+
+    def step(self, action):
+        self._check_open()
+        act = np.asarray(action, dtype=np.float64)
+        if act.shape != (7,):
+            raise ValueError(
+                f"action of shape {act.shape}; expected (7,) = OSC_POSE deltas (6) and gripper (1)"
+            )
+        if not np.all(np.isfinite(act)):
+            raise ValueError(f"action {act.tolist()} has NaN or inf; expected finite values in [-1, 1]")
+        self._raw_obs, _, success, _ = self.libero.step(np.clip(act, -1.0, 1.0))
+        self.elapsed_steps += 1
+        success = bool(success)
+        obs, point_info = self._observe()
+        terminated = success and self.terminate_on_success
+        truncated = self.horizon is not None and self.elapsed_steps >= self.horizon
+        return obs, float(success), terminated, truncated, self._info(success, point_info)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        self._check_open()
+        return self.render_camera()
+
+    def close(self) -> None:
+        if not getattr(self, "_closed", True) and getattr(self, "libero", None) is not None:
+            self.libero.close()
+            self.libero = None
+        self._closed = True
+
+    # ------------------------------------------------------------------ helpers
+    def render_camera(self) -> np.ndarray:
+        """The upright ``(H, W, 3)`` uint8 image of the points' camera."""
+        frame = self.sim.render(
+            camera_name=self.camera_name, height=self.camera_height, width=self.camera_width
+        )
+        return np.ascontiguousarray(frame[::-1])
+
+    def robot_state(self) -> np.ndarray:
+        """Joint positions 7, gripper qpos 2, eef position 3, eef quaternion xyzw 4, as float32."""
+        return np.concatenate([np.asarray(self._raw_obs[k], dtype=np.float32) for k in ROBOT_STATE_KEYS])
+
+    def object_poses(self) -> dict[str, np.ndarray]:
+        """World pose ``(x, y, z, qx, qy, qz, qw)`` of every object and fixture in the scene."""
+        data = self.sim.data._data
+        poses = {}
+        for name, body in self.pose_bodies.items():
+            w, x, y, z = data.xquat[body]
+            poses[name] = np.array([*data.xpos[body], x, y, z, w], dtype=np.float64)
+        return poses
+
+    def articulations(self) -> dict[str, float]:
+        """Position of every fixture joint (stove knob, drawers, microwave door)."""
+        qpos = self.sim.data._data.qpos
+        return {name: float(qpos[adr]) for name, adr in self.articulation_qpos_adr.items()}
+
+    def _clear_solver_state(self) -> None:
+        """Zero what a flattened sim state leaves behind (solver warm start, applied forces).
+
+        LIBERO's reset places objects at random and steps them; without this, the warm start of
+        those steps leaks into the episode and the same seed gives different observations.
+        """
+        data = self.sim.data._data
+        for name in ("qacc_warmstart", "ctrl", "act", "qfrc_applied", "xfrc_applied"):
+            getattr(data, name)[:] = 0.0
+        for robot in self.libero.env.robots:
+            gripper = getattr(robot, "gripper", None)
+            if gripper is not None and hasattr(gripper, "current_action"):
+                gripper.current_action = np.zeros_like(gripper.current_action)
+
+    def _observe(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        points, point_info = self.point_source(self.sim)
+        obs = {"robot_state": self.robot_state(), "points": points}
+        if not np.all(np.isfinite(obs["robot_state"])):
+            raise RuntimeError(f"simulation produced a non-finite robot state {obs['robot_state'].tolist()}")
+        if self.include_rgb:
+            obs["rgb"] = self.render_camera()
+        return obs, point_info
+
+    def _info(self, success: bool, point_info: dict[str, Any]) -> dict[str, Any]:
+        visible = point_info.get("points_visible")
+        if visible is None:
+            visible = np.ones(len(self.layout.counts), dtype=bool)
+        return {
+            "task_index": self.spec_task.index,
+            "task_name": self.spec_task.name,
+            "task_prompt": self.spec_task.prompt,
+            "init_state_id": self.init_state_id,
+            "is_success": success,
+            "object_poses": self.object_poses(),
+            "articulations": self.articulations(),
+            "points_clipped": int(point_info.get("points_clipped", 0)),
+            "points_visible": visible,
+        }
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("LiberoEnv is closed; make a new one")
