@@ -116,7 +116,8 @@ class RCNFDetector(Detector):
     def scorer(self) -> torch.nn.Module:
         """The module that maps ``(x, s, tau)`` to scores: traced and frozen when ``jit`` (built once)."""
         model, _, _ = self._require()
-        model.eval()
+        if model.training:  # (model.eval() walks every submodule: ~1 ms, so only when needed)
+            model.eval()
         if self._scorer is None:
             self._scorer = _NLL(model)
             if self.jit:
@@ -135,7 +136,11 @@ class RCNFDetector(Detector):
         try:
             with warnings.catch_warnings(), torch.no_grad():
                 warnings.simplefilter("ignore")  # torch.jit is deprecated but still the fastest CPU path
-                traced = torch.jit.freeze(torch.jit.trace(module.eval(), example, check_trace=False))
+                traced = torch.jit.trace(module.eval(), example, check_trace=False)
+                if self.device.type == "cpu":  # freeze + CPU op fusions: another ~10% at batch 1
+                    traced = torch.jit.optimize_for_inference(traced)
+                else:
+                    traced = torch.jit.freeze(traced)
                 traced(*example)
             return traced
         except Exception as e:  # a torch without TorchScript: score eagerly

@@ -78,9 +78,9 @@ class InvConv1x1(nn.Module):
         return self.perm @ lower @ upper
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        y = torch.einsum("ij,bj...->bi...", self.weight(), x)
+        y = (self.weight() @ x.flatten(2)).view_as(x)
         per_channel = x[0, 0].numel()
         return y, (self.log_s.sum() * per_channel).expand(x.shape[0])
 
     def inverse(self, y: torch.Tensor) -> torch.Tensor:
-        return torch.einsum("ij,bj...->bi...", torch.linalg.inv(self.weight()), y)
+        return (torch.linalg.inv(self.weight()) @ y.flatten(2)).view_as(y)
