@@ -151,6 +151,11 @@ class LiberoEnv(gym.Env):
                 name.startswith(("robot0_", "gripper0_"))
             ):
                 self.articulation_qpos_adr[name] = int(self.model.jnt_qposadr[j])
+        self.region_sites = {}
+        for k in range(self.model.nsite):
+            name = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_SITE, k)
+            if name and name.endswith("_region") and not name.endswith("_init_region"):
+                self.region_sites[name] = k
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -246,6 +251,19 @@ class LiberoEnv(gym.Env):
         qpos = self.sim.data._data.qpos
         return {name: float(qpos[adr]) for name, adr in self.articulation_qpos_adr.items()}
 
+    def region_boxes(self) -> dict[str, np.ndarray]:
+        """Every goal-region site as ``(cx, cy, cz, hx, hy, hz)``: world centre and half-extent.
+
+        The half-extent is ``|site_xmat| @ size``, the box LIBERO's ``In`` predicate tests (it
+        lowers the bottom by a further 0.01 m).
+        """
+        data = self.sim.data._data
+        boxes = {}
+        for name, k in self.region_sites.items():
+            half = np.abs(data.site_xmat[k].reshape(3, 3)) @ self.model.site_size[k]
+            boxes[name] = np.concatenate([data.site_xpos[k], half]).astype(np.float64)
+        return boxes
+
     def _clear_solver_state(self) -> None:
         """Zero what a flattened sim state leaves behind (solver warm start, applied forces).
 
@@ -281,6 +299,7 @@ class LiberoEnv(gym.Env):
             "is_success": success,
             "object_poses": self.object_poses(),
             "articulations": self.articulations(),
+            "regions": self.region_boxes(),
             "points_clipped": int(point_info.get("points_clipped", 0)),
             "points_visible": visible,
         }

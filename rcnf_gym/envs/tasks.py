@@ -116,6 +116,25 @@ LIBERO10_TASKS: tuple[TaskSpec, ...] = (
 )
 
 
+BOOK_TASK_INDEX = 5
+
+# The book task's wrong-compartment variants: real LIBERO-90 tasks on the same STUDY_SCENE1 scene.
+# The spatial-misalignment anomaly drives the arm to these compartments, and the paper's
+# supplementary trains on them as tasks of their own. Their indices continue after LIBERO-10.
+BOOK_VARIANTS: tuple[TaskSpec, ...] = tuple(
+    TaskSpec(
+        10 + k,
+        f"STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_{where}_compartment_of_the_caddy",
+        f"pick up the book and place it in the {where} compartment of the caddy",
+        LIBERO10_TASKS[BOOK_TASK_INDEX].objects,
+        ("desk_caddy_1",),
+        suite="libero_90",
+    )
+    for k, where in enumerate(("left", "front", "right"))
+)
+ALL_TASKS: tuple[TaskSpec, ...] = LIBERO10_TASKS + BOOK_VARIANTS
+
+
 def task_names() -> list[str]:
     """The LIBERO names of the ten tasks, in index order."""
     return [t.name for t in LIBERO10_TASKS]
@@ -124,6 +143,7 @@ def task_names() -> list[str]:
 def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
     """Return the task for an index 0-9, a LIBERO task name or a language prompt.
 
+    The book task's wrong-compartment variants (:data:`BOOK_VARIANTS`) resolve by name or prompt.
     Anything else raises ``ValueError`` listing the valid tasks.
     """
     if isinstance(task, TaskSpec):
@@ -139,7 +159,7 @@ def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
         key = task.strip()
         if key.isdigit():
             return resolve_task(int(key))
-        for spec in LIBERO10_TASKS:
+        for spec in ALL_TASKS:
             if key in (spec.name, spec.prompt) or key.lower().replace(" ", "_") in (
                 spec.name.lower(),
                 spec.prompt.replace(" ", "_"),
@@ -149,5 +169,8 @@ def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
 
 
 def _unknown_task_message(task: object) -> str:
-    listing = "\n".join(f"  {t.index}: {t.name}  ({t.prompt!r})" for t in LIBERO10_TASKS)
-    return f"unknown task {task!r}; expected an index 0-9, a LIBERO-10 task name or its prompt:\n{listing}"
+    listing = "\n".join(f"  {t.index}: {t.name}  ({t.prompt!r})" for t in ALL_TASKS)
+    return (
+        f"unknown task {task!r}; expected an index 0-9, a LIBERO-10 task name or its prompt "
+        f"(or the name or prompt of a book-task variant, 10-12):\n{listing}"
+    )

@@ -1,0 +1,45 @@
+"""Privileged-state scripted experts for every LIBERO-10 task and the book task's variants.
+
+>>> from rcnf_gym.experts import make_expert
+>>> expert = make_expert(5, seed=0)  # doctest: +SKIP
+>>> action = expert(obs, info); expert.phase  # doctest: +SKIP
+'approach'
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING
+
+from rcnf_gym.envs.tasks import resolve_task
+
+if TYPE_CHECKING:
+    from rcnf_gym.experts.base import Expert
+
+# task index -> "module:Class"; modules load only when an expert is made
+EXPERTS: dict[int, str] = {
+    0: "rcnf_gym.experts.basket:BasketExpert",
+    1: "rcnf_gym.experts.basket:BasketExpert",
+    7: "rcnf_gym.experts.basket:BasketExpert",
+    2: "rcnf_gym.experts.stove:StoveMokaExpert",
+    8: "rcnf_gym.experts.stove:TwoMokaPotsExpert",
+    3: "rcnf_gym.experts.drawer:BowlDrawerExpert",
+    4: "rcnf_gym.experts.mugs:TwoMugsPlatesExpert",
+    6: "rcnf_gym.experts.mugs:MugPuddingExpert",
+    5: "rcnf_gym.experts.book:BookExpert",
+    10: "rcnf_gym.experts.book:BookExpert",
+    11: "rcnf_gym.experts.book:BookExpert",
+    12: "rcnf_gym.experts.book:BookExpert",
+    9: "rcnf_gym.experts.microwave:MicrowaveExpert",
+}
+
+
+def make_expert(task: int | str, seed: int | None = None) -> Expert:
+    """The scripted expert of a task (index, LIBERO name or prompt, as for the envs)."""
+    spec = resolve_task(task)
+    module_name, class_name = EXPERTS[spec.index].split(":")
+    cls = getattr(import_module(module_name), class_name)
+    return cls(task=spec, seed=seed)
+
+
+__all__ = ["EXPERTS", "make_expert"]

@@ -38,3 +38,27 @@ def test_matches_the_installed_libero_benchmark():
     for spec in LIBERO10_TASKS:
         task = suite.get_task(spec.index)
         assert (task.name, task.language) == (spec.name, spec.prompt)
+
+
+def test_book_variants_resolve_by_name_and_prompt_and_share_the_scene():
+    from rcnf_gym.envs.tasks import BOOK_VARIANTS
+
+    book = LIBERO10_TASKS[5]
+    assert [v.prompt.split()[-5] for v in BOOK_VARIANTS] == ["left", "front", "right"]
+    for variant in BOOK_VARIANTS:
+        assert resolve_task(variant.name) is variant and resolve_task(variant.prompt) is variant
+        assert variant.objects == book.objects and variant.suite == "libero_90"
+
+
+def test_book_variant_env_uses_its_own_libero_goal():
+    from rcnf_gym.envs.libero_env import LiberoEnv
+
+    env = LiberoEnv(task="pick up the book and place it in the left compartment of the caddy")
+    try:
+        obs, info = env.reset(seed=0)
+        assert info["task_index"] == 10 and env.observation_space.contains(obs)
+        assert env.libero.env.parsed_problem["goal_state"] == [
+            ["in", "black_book_1", "desk_caddy_1_left_contain_region"]
+        ]
+    finally:
+        env.close()
