@@ -75,6 +75,13 @@ class Expert:
         return self.stages[self.index].phase
 
     @property
+    def current_object(self) -> str | None:
+        """The object the current stage handles (grasps, carries, places), if any."""
+        if self.stages is None or self.index >= len(self.stages):
+            return None
+        return self.stages[self.index].obj
+
+    @property
     def done(self) -> bool:
         return self.stages is not None and self.index >= len(self.stages)
 

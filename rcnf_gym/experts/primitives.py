@@ -92,6 +92,7 @@ class Stage:
     max_steps: int = 120
     max_speed: float = 1.0
     max_turn: float = 1.0
+    obj: str | None = None  # the object this stage handles (anomalies read it: which object slips)
 
     def action(self, obs: dict, info: dict) -> np.ndarray:
         pos, quat = eef_pose(obs)
