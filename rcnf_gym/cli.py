@@ -33,6 +33,28 @@ def _rollout(args: argparse.Namespace) -> int:
     return 0
 
 
+def _collect(args: argparse.Namespace) -> int:
+    """Roll out the scripted experts and keep the successful episodes as demonstrations (HDF5)."""
+    from rcnf_gym.data.collect import collect, demo_jobs, parse_tasks
+
+    jobs = demo_jobs(parse_tasks(args.tasks), args.episodes)
+    env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
+    report = collect(jobs, args.out, workers=args.workers, env_kwargs=env_kwargs)
+    _print_collect_report(report, args.out)
+    return 0
+
+
+def _print_collect_report(report: dict, out) -> None:
+    failures = report["failures"]
+    print(
+        f"{report['kept']} episodes in {out} ({report['ran']} run now, {len(failures)} failed of {report['jobs']})"
+    )
+    for f in failures:
+        print(
+            f"  failed: task {f['task_index']} init state {f['init_state_id']} seed {f['seed']}: {f['reason']}"
+        )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rcnf-gym", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -45,6 +67,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_rollout)
+
+    p = sub.add_parser("collect", help=_collect.__doc__)
+    p.add_argument("--tasks", default="all", help="'all', 'all+variants', or indices/names, comma-separated")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per task")
+    p.add_argument("--out", default="data/libero10_demos.h5")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
+    p.add_argument("--num-points", type=int, default=64)
+    p.set_defaults(func=_collect)
+
+    from rcnf_gym.detectors.rcnf.cli import add_calibrate_parser, add_train_parser
+
+    add_train_parser(sub)
+    add_calibrate_parser(sub)
     return parser
 
 

@@ -1,0 +1,286 @@
+"""Collecting expert demonstrations: worker processes, one part file per episode, resume, merge.
+
+Every episode is a job ``(task, init state, seed)``. Workers write each finished episode to its own
+part file (atomically) in ``<out>.parts/``; a rerun skips the jobs that already have one, so an
+interrupted collection continues where it stopped. When all jobs are done, the parts are merged
+into ``<out>`` (temp file, then rename) and removed. Only successful episodes are kept; failures are
+reported with their task, init state, seed and reason (and saved to ``<out>.failures.json``).
+
+Splits are by LIBERO init-state id (:data:`SPLITS`): demonstrations use ids 0-39, the benchmark's
+held-out test episodes ids 40-49, with seeds from disjoint ranges.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rcnf_gym.data.episodes import episode_index, episode_name, write_episode_file
+from rcnf_gym.envs.tasks import ALL_TASKS, LIBERO10_TASKS, resolve_task
+
+SPLITS: dict[str, list[int]] = {
+    "train": list(range(0, 30)),
+    "val": list(range(30, 34)),
+    "calib1": list(range(34, 37)),
+    "calib2": list(range(37, 40)),
+    "test": list(range(40, 50)),
+}
+DEMO_SPLITS = ("train", "val", "calib1", "calib2")
+SEED_BASE = {"demo": 0, "benchmark": 5_000_000}
+MAX_STEPS = 520
+IDLE_STEPS = 10  # steps after the expert is done, before success is read
+
+
+def split_of(init_state_id: int) -> str:
+    """The split an init-state id belongs to.
+
+    >>> split_of(3), split_of(35), split_of(45)
+    ('train', 'calib1', 'test')
+    """
+    for name, ids in SPLITS.items():
+        if init_state_id in ids:
+            return name
+    raise ValueError(f"init_state_id={init_state_id} is in no split; expected 0-49")
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """One episode to roll out."""
+
+    task_index: int
+    init_state_id: int
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return episode_name(self.task_index, self.init_state_id, self.seed)
+
+
+def parse_tasks(spec: str | Sequence[str]) -> list[int]:
+    """``"all"`` (the ten LIBERO-10 tasks), ``"all+variants"``, or indices/names/prompts, comma-separated."""
+    items = [spec] if isinstance(spec, str) else list(spec)
+    out: list[int] = []
+    for item in items:
+        for part in str(item).split(","):
+            part = part.strip()
+            if part == "all":
+                out += [t.index for t in LIBERO10_TASKS]
+            elif part == "all+variants":
+                out += [t.index for t in ALL_TASKS]
+            elif part:
+                out.append(resolve_task(part).index)
+    return list(dict.fromkeys(out))
+
+
+def demo_jobs(tasks: Iterable[int], episodes: int, splits: Sequence[str] = DEMO_SPLITS) -> list[EpisodeJob]:
+    """``episodes`` jobs per task, cycling through the init states of ``splits``, distinct seeds.
+
+    >>> [(j.init_state_id, j.seed) for j in demo_jobs([5], 3)]
+    [(0, 50000), (1, 50001), (2, 50002)]
+    """
+    pool = [i for s in splits for i in SPLITS[s]]
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes}; expected at least 1 per task")
+    return [
+        EpisodeJob(task, pool[k % len(pool)], SEED_BASE["demo"] + task * 10_000 + k)
+        for task in tasks
+        for k in range(episodes)
+    ]
+
+
+# ----------------------------------------------------------------------------- rollout
+def run_expert_episode(env, expert, job: EpisodeJob, step_hook: Callable | None = None) -> dict[str, Any]:
+    """Roll the expert out for one job; returns the episode dict with ``attrs`` (success, reason).
+
+    ``step_hook(t, obs, info)`` may read extra per-step data into the record (benchmark labels).
+    """
+    obs, info = env.reset(seed=job.seed, options={"init_state_id": job.init_state_id})
+    expert.reset(job.seed)
+    names = list(env.unwrapped.spec_task.object_names)
+    rec: dict[str, list] = {
+        k: [] for k in ("actions", "robot_state", "points", "object_poses", "phase", "is_success")
+    }
+    idle = 0
+    for _ in range(MAX_STEPS):
+        action = np.asarray(expert(obs, info), dtype=np.float32)
+        rec["actions"].append(action)
+        rec["robot_state"].append(obs["robot_state"])
+        rec["points"].append(obs["points"])
+        rec["object_poses"].append([info["object_poses"].get(n, np.full(7, np.nan)) for n in names])
+        rec["phase"].append(expert.phase)
+        rec["is_success"].append(bool(info["is_success"]))
+        obs, _, _, _, info = env.step(action)
+        if expert.done:
+            idle += 1
+            if idle >= IDLE_STEPS:
+                break
+    success = bool(info["is_success"]) and expert.done
+    if not expert.done:
+        reason = f"expert not done after {MAX_STEPS} steps (stuck in phase {expert.phase!r})"
+    elif not info["is_success"]:
+        reason = "LIBERO's success predicate is false after release and retreat"
+    else:
+        reason = ""
+    episode = {k: np.asarray(v) for k, v in rec.items()}
+    episode["object_names"] = names
+    episode["attrs"] = {
+        "task_index": job.task_index,
+        "task_name": env.unwrapped.spec_task.name,
+        "prompt": env.unwrapped.spec_task.prompt,
+        "init_state_id": job.init_state_id,
+        "seed": job.seed,
+        "split": split_of(job.init_state_id),
+        "success": success,
+        "reason": reason,
+        "expert_params": expert.params,
+    }
+    return episode
+
+
+_WORKER_ENVS: dict[int, Any] = {}
+
+
+def _worker_env(task_index: int, env_kwargs: dict):
+    """One env per worker process, rebuilt only when the task changes (scenes cost ~2 GB)."""
+    from rcnf_gym.envs.libero_env import LiberoEnv
+
+    if task_index not in _WORKER_ENVS:
+        for old in _WORKER_ENVS.values():
+            old.close()
+        _WORKER_ENVS.clear()
+        _WORKER_ENVS[task_index] = LiberoEnv(
+            task=task_index, terminate_on_success=False, horizon=None, **env_kwargs
+        )
+    return _WORKER_ENVS[task_index]
+
+
+def collect_one(job: EpisodeJob, parts_dir: str, env_kwargs: dict) -> dict[str, Any]:
+    """Run one job and write its part file (episode) or failure record; returns a summary."""
+    from rcnf_gym.experts import make_expert
+
+    env = _worker_env(job.task_index, env_kwargs)
+    try:
+        episode = run_expert_episode(env, make_expert(job.task_index), job)
+        success, reason, length = (
+            episode["attrs"]["success"],
+            episode["attrs"]["reason"],
+            len(episode["actions"]),
+        )
+    except Exception as err:  # a broken episode is reported, never kept
+        episode, success, reason, length = None, False, f"{type(err).__name__}: {err}", 0
+    parts = Path(parts_dir)
+    summary = {**asdict(job), "name": job.name, "success": success, "reason": reason, "length": length}
+    if success:
+        write_episode_file(parts / f"{job.name}.h5", [(job.name, episode)], {"part": True})
+    else:
+        tmp = parts / f".{job.name}.failed.tmp"
+        tmp.write_text(json.dumps(summary))
+        os.replace(tmp, parts / f"{job.name}.failed.json")
+    return summary
+
+
+# ----------------------------------------------------------------------------- collection
+def parts_dir_for(out: Path) -> Path:
+    return out.with_name(out.name + ".parts")
+
+
+def done_jobs(out: Path) -> tuple[set[str], list[dict]]:
+    """Names of jobs already finished (in ``out`` or its parts) and the failure records found."""
+    names: set[str] = set()
+    if out.is_file():
+        names |= set(episode_index(out))
+    failures = []
+    parts = parts_dir_for(out)
+    if parts.is_dir():
+        for p in parts.iterdir():
+            if p.suffix == ".h5" and not p.name.startswith("."):
+                names.add(p.stem)
+            elif p.name.endswith(".failed.json"):
+                record = json.loads(p.read_text())
+                failures.append(record)
+                names.add(record["name"])
+    if out.is_file() and Path(str(out) + ".failures.json").is_file():
+        for record in json.loads(Path(str(out) + ".failures.json").read_text()):
+            if record["name"] not in names:
+                failures.append(record)
+                names.add(record["name"])
+    return names, failures
+
+
+def collect(
+    jobs: Sequence[EpisodeJob],
+    out: str | Path,
+    workers: int = 2,
+    env_kwargs: dict | None = None,
+    progress: bool = True,
+    file_attrs: dict | None = None,
+) -> dict[str, Any]:
+    """Run the jobs not yet done, then merge everything into ``out``; returns a report."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    env_kwargs = dict(env_kwargs or {})
+    parts = parts_dir_for(out)
+    parts.mkdir(parents=True, exist_ok=True)
+    finished, failures = done_jobs(out)
+    todo = [j for j in jobs if j.name not in finished]
+    summaries: list[dict] = []
+    bar = tqdm(
+        total=len(jobs), initial=len(jobs) - len(todo), unit="ep", desc="collect", disable=not progress
+    )
+    ok = sum(1 for j in jobs if j.name in finished) - len(failures)
+
+    def _update(summary: dict) -> None:
+        nonlocal ok
+        summaries.append(summary)
+        ok += bool(summary["success"])
+        bar.update(1)
+        bar.set_postfix(success=f"{ok}/{bar.n}")
+        if not summary["success"]:
+            bar.write(
+                f"failed: task {summary['task_index']} init {summary['init_state_id']} seed {summary['seed']}: {summary['reason']}"
+            )
+
+    if workers <= 1:
+        for job in todo:
+            _update(collect_one(job, str(parts), env_kwargs))
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(collect_one, job, str(parts), env_kwargs) for job in todo]
+            for fut in as_completed(futures):
+                _update(fut.result())
+    bar.close()
+    failures += [s for s in summaries if not s["success"]]
+    merge(out, jobs, failures, env_kwargs, file_attrs or {})
+    return {"jobs": len(jobs), "ran": len(todo), "kept": len(episode_index(out)), "failures": failures}
+
+
+def merge(out: Path, jobs: Sequence[EpisodeJob], failures: list[dict], env_kwargs: dict, extra: dict) -> None:
+    """Fold the part files (and an existing ``out``) into a new ``out``, atomically; drop the parts."""
+    parts = parts_dir_for(out)
+    sources = sorted(p for p in parts.glob("*.h5") if not p.name.startswith("."))
+    if out.is_file():
+        sources = [out, *sources]
+    attrs = {
+        "splits": SPLITS,
+        "num_points": int(env_kwargs.get("num_points", 64)),
+        "point_source": str(env_kwargs.get("point_source", "geometry")),
+        "created_with": "rcnf-gym",
+        **extra,
+    }
+    write_episode_file(out, [], attrs, copy_from=sources)  # reads the old ``out``, then replaces it
+    failures_path = Path(str(out) + ".failures.json")
+    unique = {f["name"]: f for f in failures}
+    tmp = failures_path.with_name(failures_path.name + ".tmp")
+    tmp.write_text(json.dumps(sorted(unique.values(), key=lambda f: f["name"]), indent=1))
+    os.replace(tmp, failures_path)
+    shutil.rmtree(parts, ignore_errors=True)

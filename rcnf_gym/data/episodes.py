@@ -1,0 +1,190 @@
+"""Episode files: one HDF5 group per episode, per-step arrays, attributes for provenance.
+
+Layout (``SCHEMA_VERSION`` 1; demonstrations and benchmark rollouts share it)::
+
+    /                      attrs: kind="rcnf-gym-episodes", schema_version, num_points, point_source,
+                                  splits (JSON: split name -> init-state ids), created_with
+    /episodes/<name>       one group per episode, e.g. "t05_i012_s000123"
+        actions            (L, 7)     float32  OSC_POSE action taken at frame t
+        robot_state        (L, 16)    float32  joints 7, gripper 2, eef pos 3, eef quat xyzw 4
+        points             (L, N, 2)  float32  object points in [-1, 1]
+        object_poses       (L, K, 7)  float64  pose of each object of interest (attr names)
+        phase              (L,)       bytes    expert phase at frame t
+        is_success         (L,)       bool     LIBERO's predicate at frame t
+        [anomaly_label]    (L,)       int8     benchmark rollouts: 0 before t_anomaly, 1 from it on
+        attrs: task_index, task_name, prompt, init_state_id, seed, split, success, length,
+               expert_params (JSON) [, anomaly_type, t_anomaly, anomaly_params (JSON)]
+
+Files are written to a temporary name and renamed, so a reader never sees half a file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FILE_KIND = "rcnf-gym-episodes"
+SCHEMA_VERSION = 1
+STEP_KEYS = ("actions", "robot_state", "points", "object_poses", "phase", "is_success")
+OPTIONAL_STEP_KEYS = ("anomaly_label",)
+JSON_ATTRS = ("expert_params", "anomaly_params")
+
+
+class EpisodeFileError(ValueError):
+    """A file that is not a readable rcnf-gym episode file (missing, truncated, foreign, newer)."""
+
+
+def episode_name(task_index: int, init_state_id: int, seed: int, tag: str = "") -> str:
+    """Stable group name of an episode, e.g. ``t05_i012_s000123``.
+
+    >>> episode_name(5, 12, 123)
+    't05_i012_s000123'
+    """
+    return f"t{task_index:02d}_i{init_state_id:03d}_s{seed:06d}{tag}"
+
+
+def write_episode(group, episode: Mapping[str, Any]) -> None:
+    """Write one episode dict (per-step arrays and ``attrs``) into an open HDF5 group."""
+    length = len(episode["actions"])
+    for key in (*STEP_KEYS, *OPTIONAL_STEP_KEYS):
+        if key not in episode:
+            if key in OPTIONAL_STEP_KEYS:
+                continue
+            raise ValueError(f"episode is missing per-step array {key!r}; expected keys {STEP_KEYS}")
+        value = episode[key]
+        if key == "phase":
+            value = np.asarray([str(p).encode() for p in value], dtype="S16")
+        value = np.asarray(value)
+        if len(value) != length:
+            raise ValueError(f"episode array {key!r} has {len(value)} steps; actions have {length}")
+        group.create_dataset(key, data=value, compression="gzip" if value.nbytes > 4096 else None)
+    if "object_names" in episode:
+        group["object_poses"].attrs["names"] = json.dumps(list(episode["object_names"]))
+    for key, value in episode.get("attrs", {}).items():
+        group.attrs[key] = json.dumps(value) if key in JSON_ATTRS else value
+    group.attrs["length"] = length
+
+
+def read_episode(group, keys: Iterable[str] | None = None) -> dict[str, Any]:
+    """One episode as a dict of arrays plus ``attrs`` (``keys`` limits which arrays are read)."""
+    wanted = list(keys) if keys is not None else [k for k in (*STEP_KEYS, *OPTIONAL_STEP_KEYS) if k in group]
+    out: dict[str, Any] = {}
+    for key in wanted:
+        if key not in group:
+            raise EpisodeFileError(f"episode {group.name} has no dataset {key!r}")
+        value = group[key][()]
+        out[key] = np.char.decode(value) if key == "phase" else value
+    if "object_poses" in wanted and "names" in group["object_poses"].attrs:
+        out["object_names"] = json.loads(group["object_poses"].attrs["names"])
+    out["attrs"] = {k: (json.loads(v) if k in JSON_ATTRS else _plain(v)) for k, v in group.attrs.items()}
+    return out
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, bytes):
+        return value.decode()
+    return value
+
+
+def open_episode_file(path: str | Path):
+    """Open an episode file read-only, checking it is one (clear errors otherwise)."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise EpisodeFileError(f"no episode file at {str(path)!r}")
+    try:
+        handle = h5py.File(path, "r")
+    except OSError as err:
+        raise EpisodeFileError(
+            f"{str(path)!r} is not a readable HDF5 file (truncated or corrupt?): {err}"
+        ) from err
+    kind = _plain(handle.attrs.get("kind", ""))
+    version = _plain(handle.attrs.get("schema_version", -1))
+    if kind != FILE_KIND or "episodes" not in handle:
+        handle.close()
+        raise EpisodeFileError(
+            f"{str(path)!r} is an HDF5 file but not an rcnf-gym episode file (kind={kind!r})"
+        )
+    if int(version) > SCHEMA_VERSION:
+        handle.close()
+        raise EpisodeFileError(
+            f"{str(path)!r} has schema version {version}; this rcnf-gym reads up to {SCHEMA_VERSION} (upgrade it)"
+        )
+    return handle
+
+
+def file_attrs(path: str | Path) -> dict[str, Any]:
+    """The file-level attributes (``splits`` decoded from JSON)."""
+    with open_episode_file(path) as f:
+        attrs = {k: _plain(v) for k, v in f.attrs.items()}
+    if "splits" in attrs:
+        attrs["splits"] = json.loads(attrs["splits"])
+    return attrs
+
+
+def iter_episodes(
+    path: str | Path, keys: Iterable[str] | None = None
+) -> Iterator[tuple[str, dict[str, Any]]]:
+    """``(name, episode)`` for every episode in a file, in name order."""
+    with open_episode_file(path) as f:
+        for name in sorted(f["episodes"]):
+            yield name, read_episode(f["episodes"][name], keys)
+
+
+def episode_index(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Attributes of every episode, by name, without reading the arrays."""
+    with open_episode_file(path) as f:
+        return {
+            name: {
+                k: (json.loads(v) if k in JSON_ATTRS else _plain(v))
+                for k, v in f["episodes"][name].attrs.items()
+            }
+            for name in sorted(f["episodes"])
+        }
+
+
+def write_episode_file(
+    path: str | Path,
+    episodes: Iterable[tuple[str, Mapping[str, Any]]],
+    attrs: Mapping[str, Any],
+    copy_from: Iterable[str | Path] = (),
+) -> int:
+    """Write a whole episode file atomically (temp file, then rename); returns the episode count.
+
+    ``copy_from`` lists part files whose episodes are copied in as they are (no decoding).
+    """
+    import h5py
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    count = 0
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["kind"] = FILE_KIND
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            for key, value in attrs.items():
+                f.attrs[key] = json.dumps(value) if key == "splits" else value
+            group = f.create_group("episodes")
+            for name, episode in episodes:
+                write_episode(group.create_group(name), episode)
+                count += 1
+            for source in copy_from:
+                with open_episode_file(source) as src:
+                    for name in src["episodes"]:
+                        if name not in group:
+                            src.copy(src["episodes"][name], group, name=name)
+                            count += 1
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return count
