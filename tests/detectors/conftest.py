@@ -32,6 +32,12 @@ def toy_episodes(
 
 
 @pytest.fixture
+def make_toy_episodes():
+    """:func:`toy_episodes` as a fixture (test modules cannot import conftest)."""
+    return toy_episodes
+
+
+@pytest.fixture
 def toy_windows():
     """``make(window, num_points, n_episodes=..., seed=...) -> ArrayWindowDataset`` of two tasks."""
 

@@ -126,10 +126,13 @@ def run_train(args: argparse.Namespace) -> int:
         device=args.device,
         progress=not args.no_progress,
     )
-    if not args.no_calibrate and "calib1" in splits and "calib2" in splits:
-        det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
-        det.save(args.out / "model.pt")
-        _print_thresholds(det)
+    if not args.no_calibrate:
+        if all(len(splits.get(k, ())) for k in ("calib1", "calib2")):
+            det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
+            det.save(args.out / "model.pt")
+            _print_thresholds(det)
+        else:
+            print("not calibrated: the data has no calib1/calib2 windows (run `rcnf-gym calibrate` later)")
     print(f"wrote {args.out / 'model.pt'}")
     return 0
 
@@ -140,6 +143,9 @@ def run_calibrate(args: argparse.Namespace) -> int:
     det = load(args.model)
     window = getattr(getattr(det, "config", None), "window", _DEFAULTS.window)
     splits = _splits(args.data, window, args.stride)
+    empty = [k for k in ("calib1", "calib2") if not len(splits.get(k, ()))]
+    if empty:
+        raise SystemExit(f"error: {str(args.data)!r} has no windows in split(s) {empty}: cannot calibrate")
     det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
     out = det.save(args.out or args.model)
     _print_thresholds(det)

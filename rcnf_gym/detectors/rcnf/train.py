@@ -112,6 +112,8 @@ def fit_rcnf(
     cfg = TrainConfig(**kw)
     if len(train) == 0:
         raise ValueError("the training set has no windows")
+    if val is not None and len(val) == 0:
+        val = None
     shape = tuple(np.shape(train[0]["points"]))
     if shape[:2] != (det.config.window, det.config.num_points):
         raise ValueError(

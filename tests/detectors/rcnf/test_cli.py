@@ -6,6 +6,7 @@ import argparse
 import sys
 import types
 
+import numpy as np
 import pytest
 
 from rcnf_gym.detectors import load
@@ -74,3 +75,37 @@ def test_ablation_flag_and_missing_file(parser, demos, tmp_path):
         args.func(args)
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--data", "x.h5", "--ablation", "no_such_thing"])
+
+
+@pytest.mark.filterwarnings("ignore:only .* calibration values")
+def test_train_and_calibrate_on_a_real_episode_file(parser, tmp_path, make_toy_episodes):
+    """End to end through rcnf_gym.data.demos: the HDF5 windows meet the detector's contract."""
+    from rcnf_gym.data.episodes import write_episode_file
+
+    splits = ["train", "train", "val", "calib1", "calib2"]
+    episodes = []
+    for k, split in enumerate(splits):
+        for ep in make_toy_episodes({"TASK_R": 0.0, "TASK_U": np.pi / 2}, 1, 14, 8, seed=k):
+            length = len(ep["points"])
+            name = f"{ep['task']}_{k}"
+            episodes.append((name, {
+                "actions": np.zeros((length, 7), np.float32),
+                "robot_state": ep["robot_state"].astype(np.float32),
+                "points": ep["points"].astype(np.float32),
+                "object_poses": np.zeros((length, 1, 7)),
+                "object_names": ["cloud"],
+                "phase": ["move"] * length,
+                "is_success": np.ones(length, bool),
+                "attrs": {"task_index": 0, "task_name": ep["task"], "prompt": f"move {ep['task']}",
+                          "init_state_id": k, "seed": k, "split": split, "success": True, "reason": "",
+                          "expert_params": {}},
+            }))  # fmt: skip
+    data = tmp_path / "demos.h5"
+    write_episode_file(data, episodes, {"num_points": 8, "point_source": "geometry", "splits": {}})
+    out = tmp_path / "run"
+    args = parser.parse_args(["train", "--data", str(data), "--out", str(out), "--window", "6", "--epochs", "1",
+                              "--hidden", "8", "--flow-steps", "1", "--no-progress"])  # fmt: skip
+    assert args.func(args) == 0
+    det = load(out / "model.pt")
+    assert det.tasks == ["TASK_R", "TASK_U"] and det.resolve_task("move TASK_U") == "TASK_U"
+    assert set(det.thresholds) == {"TASK_R", "TASK_U"}
