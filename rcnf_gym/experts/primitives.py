@@ -3,7 +3,8 @@
 OSC_POSE takes world-frame deltas: action 1.0 = 0.05 m of translation or 0.5 rad of rotation
 (axis-angle, applied on the left of the current orientation); the 7th entry is the gripper
 (-1 open, +1 close). The controller steers the ``gripper0_grip_site`` pose, which the robot state
-reports as the eef pose (position ``robot_state[9:12]``, quaternion xyzw ``robot_state[12:16]``).
+reports as the eef pose (position ``robot_state[9:12]``, quaternion xyzw ``robot_state[12:16]``;
+the quaternion is the hand body's frame, the grip site's turned 90 deg about z: fingers slide along its y axis).
 
 A primitive is a :class:`Stage`: a phase label, a target (computed from the live obs/info), and
 a test for when it is done. :func:`pose_action` turns a target pose into an action.
@@ -70,7 +71,12 @@ def pose_action(
 
 
 def top_down_quat(yaw: float) -> np.ndarray:
-    """Gripper pointing straight down, fingers closing along the world direction ``yaw`` (radians)."""
+    """Gripper pointing straight down, the hand's x axis along the world direction ``yaw`` (radians).
+
+    ``robot0_eef_quat`` (the orientation OSC_POSE steers here) is the hand body's frame, in which the
+    fingers slide along the body *y* axis: the fingers close along world ``yaw + pi/2``, and joint 7
+    sits at about ``0.79 - yaw`` (keep it inside +-2.897).
+    """
     return (Rotation.from_euler("z", yaw) * Rotation.from_euler("x", np.pi)).as_quat()
 
 
