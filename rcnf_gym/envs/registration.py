@@ -2,6 +2,8 @@
 
 ``gym.make("Libero10-v0", task=5)`` builds :class:`rcnf_gym.envs.libero_env.LiberoEnv` behind a
 ``TimeLimit`` of 520 steps (lerobot/OpenVLA's libero_10 horizon; ``max_episode_steps=`` changes it).
+``LiberoAnomaly-*-v0`` wrap it in :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` (same kwargs,
+plus ``anomaly=`` for ``LiberoAnomaly-v0`` and ``anomaly_kwargs=`` for all).
 """
 
 from __future__ import annotations
@@ -9,7 +11,13 @@ from __future__ import annotations
 import gymnasium as gym
 
 LIBERO_ENTRY_POINT = "rcnf_gym.envs.libero_env:LiberoEnv"
+ANOMALY_ENTRY_POINT = "rcnf_gym.wrappers.anomaly_injection:make_anomaly_env"
 MAX_EPISODE_STEPS = 520
+ANOMALY_IDS = {
+    "LiberoAnomaly-GripperOpen-v0": "gripper_open",
+    "LiberoAnomaly-Slippage-v0": "slippage",
+    "LiberoAnomaly-SpatialMisalignment-v0": "spatial_misalignment",
+}
 
 
 def register_envs() -> None:
@@ -21,3 +29,18 @@ def register_envs() -> None:
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs={"horizon": None},
         )
+    if "LiberoAnomaly-v0" not in gym.registry:  # takes anomaly=
+        gym.register(
+            id="LiberoAnomaly-v0",
+            entry_point=ANOMALY_ENTRY_POINT,
+            max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs={"horizon": None},
+        )
+    for env_id, anomaly in ANOMALY_IDS.items():
+        if env_id not in gym.registry:
+            kwargs = {"horizon": None, "anomaly": anomaly}
+            if anomaly == "spatial_misalignment":
+                kwargs["task"] = 5  # the book task, the only one with wrong compartments
+            gym.register(
+                id=env_id, entry_point=ANOMALY_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=kwargs
+            )

@@ -1,0 +1,286 @@
+"""The anomalies of LIBERO-Anomaly-10, each a small :class:`Anomaly` with four hooks.
+
+An anomaly watches the scene for its trigger (a state predicate, so it works under any policy),
+starts ``delay`` steps later (``delay`` drawn from ``np_random`` within a window, so ``t_anomaly``
+is reproducible per seed), may edit the simulation when it starts, may transform every action
+from then on, and undoes every change at reset. User-defined anomalies subclass it the same way.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+FINGER_GEOMS = (
+    "gripper0_finger1_pad_collision",
+    "gripper0_finger2_pad_collision",
+    "gripper0_finger1_collision",
+    "gripper0_finger2_collision",
+)
+OPEN_FINGER_GAP = 0.075  # metres; the open Panda gripper is ~0.079 apart
+
+
+class Anomaly:
+    """Base class. Subclasses set ``name`` and override the hooks they need.
+
+    Args:
+        delay: ``(low, high)`` steps between the trigger and ``t_anomaly`` (inclusive).
+    """
+
+    name: ClassVar[str] = "anomaly"
+    default_delay: ClassVar[tuple[int, int]] = (0, 0)
+
+    def __init__(self, delay: tuple[int, int] | None = None) -> None:
+        low, high = delay if delay is not None else self.default_delay
+        if not (0 <= int(low) <= int(high)):
+            raise ValueError(f"delay={delay!r}; expected (low, high) with 0 <= low <= high")
+        self.delay_window = (int(low), int(high))
+        self.delay = 0
+        self.target: str | None = None
+
+    def reset(self, env, np_random: np.random.Generator) -> None:
+        """A new episode: draw this episode's parameters."""
+        self.delay = int(np_random.integers(self.delay_window[0], self.delay_window[1] + 1))
+        self.target = None
+
+    def triggered(self, env, obs: dict, info: dict, action: np.ndarray) -> bool:
+        """True once the moment this anomaly is tied to has come (before ``delay`` is added)."""
+        raise NotImplementedError
+
+    def start(self, env, obs: dict, info: dict) -> None:
+        """Called once at ``t_anomaly``: edit the simulation here."""
+
+    def transform_action(self, action: np.ndarray, obs: dict, info: dict) -> np.ndarray:
+        """Called every step from ``t_anomaly`` on, with the policy's action."""
+        return action
+
+    def undo(self, env) -> None:
+        """Undo every change ``start`` made (called at reset and close)."""
+
+    def params(self) -> dict[str, Any]:
+        """This episode's parameters, recorded with benchmark episodes."""
+        return {"delay": self.delay, "target": self.target}
+
+
+# ----------------------------------------------------------------------------- scene helpers
+def movable_objects(env) -> list[str]:
+    """The task's objects of interest that are not fixtures (the ones a gripper can hold)."""
+    spec = env.unwrapped.spec_task
+    return [
+        name for name in spec.object_names if name not in spec.fixtures and name in env.unwrapped.pose_bodies
+    ]
+
+
+def nearest_object(env, info: dict, eef_pos: np.ndarray) -> tuple[str, float]:
+    """The movable object of interest closest to the grip site, and its distance."""
+    best, dist = None, np.inf
+    for name in movable_objects(env):
+        d = float(np.linalg.norm(info["object_poses"][name][:3] - eef_pos))
+        if d < dist:
+            best, dist = name, d
+    if best is None:
+        raise ValueError(f"task {env.unwrapped.spec_task.name} has no movable object of interest")
+    return best, dist
+
+
+def finger_gap(obs: dict) -> float:
+    return float(obs["robot_state"][7] - obs["robot_state"][8])
+
+
+class HoldTracker:
+    """Tracks whether an object is held and lifted: near the grip site, fingers closed on it, raised."""
+
+    def __init__(self, lift: float = 0.03, near: float = 0.10) -> None:
+        self.lift, self.near = lift, near
+        self.rest_z: dict[str, float] = {}
+
+    def reset(self) -> None:
+        self.rest_z = {}
+
+    def held_and_lifted(self, env, obs: dict, info: dict) -> str | None:
+        eef = np.asarray(obs["robot_state"][9:12], dtype=np.float64)
+        for name in movable_objects(env):
+            z = float(info["object_poses"][name][2])
+            self.rest_z.setdefault(name, z)
+        name, dist = nearest_object(env, info, eef)
+        lifted = info["object_poses"][name][2] - self.rest_z[name] > self.lift
+        if dist < self.near and finger_gap(obs) < OPEN_FINGER_GAP and lifted:
+            return name
+        return None
+
+
+# ----------------------------------------------------------------------------- the three anomalies
+class GripperOpen(Anomaly):
+    """From the moment the policy would grasp, the gripper command is forced open.
+
+    Trigger: the policy commands the gripper closed while the grip site is within ``near`` metres
+    of a movable object of interest. The object is never lifted while the arm goes on.
+    """
+
+    name = "gripper_open"
+
+    def __init__(self, delay: tuple[int, int] | None = None, near: float = 0.06) -> None:
+        super().__init__(delay)
+        self.near = near
+
+    def triggered(self, env, obs, info, action) -> bool:
+        eef = np.asarray(obs["robot_state"][9:12], dtype=np.float64)
+        name, dist = nearest_object(env, info, eef)
+        if action[6] > 0 and dist < self.near:
+            self.target = name
+            return True
+        return False
+
+    def transform_action(self, action, obs, info) -> np.ndarray:
+        out = np.array(action, dtype=np.float32, copy=True)
+        out[6] = -1.0
+        return out
+
+
+class Slippage(Anomaly):
+    """While an object is held and lifted, the finger friction goes to zero and it slips out.
+
+    MuJoCo uses the larger friction of a contact pair, so zero friction on the fingers alone does
+    nothing; the finger geoms also get ``geom_priority`` above everything else, which makes MuJoCo
+    take their (zero) friction for their contacts.
+    """
+
+    name = "slippage"
+    default_delay = (0, 20)
+
+    def __init__(self, delay: tuple[int, int] | None = None, lift: float = 0.03) -> None:
+        super().__init__(delay)
+        self.tracker = HoldTracker(lift=lift)
+        self.saved: dict[str, np.ndarray] | None = None
+        self.model = None
+
+    def reset(self, env, np_random) -> None:
+        super().reset(env, np_random)
+        self.tracker.reset()
+
+    def triggered(self, env, obs, info, action) -> bool:
+        name = self.tracker.held_and_lifted(env, obs, info)
+        if name is not None:
+            self.target = name
+        return name is not None
+
+    def start(self, env, obs, info) -> None:
+        import mujoco
+
+        model = env.unwrapped.model
+        ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS])
+        if (ids < 0).any():
+            raise RuntimeError(f"finger geoms {FINGER_GEOMS} not all found in the model")
+        self.model, self.ids = model, ids
+        self.saved = {
+            "friction": model.geom_friction[ids].copy(),
+            "priority": model.geom_priority[ids].copy(),
+        }
+        model.geom_friction[ids] = 0.0
+        model.geom_priority[ids] = int(model.geom_priority.max()) + 1
+
+    def undo(self, env) -> None:
+        if self.saved is not None and self.model is not None:
+            self.model.geom_friction[self.ids] = self.saved["friction"]
+            self.model.geom_priority[self.ids] = self.saved["priority"]
+        self.saved = None
+
+
+COMPARTMENTS = ("left", "front", "right")
+
+
+class SpatialMisalignment(Anomaly):
+    """Book task: from ``t_anomaly`` the arm carries the book to a wrong compartment of the caddy.
+
+    A small goal-reaching controller inside the anomaly overrides the policy: it carries the held
+    book at a safe height over the ``compartment``'s region, lowers it until the book's origin is
+    inside the region box (LIBERO's ``In``), then releases and retreats.
+
+    Args:
+        compartment: ``"left"``, ``"front"``, ``"right"``, or ``None`` to draw one per episode.
+    """
+
+    name = "spatial_misalignment"
+    default_delay = (0, 15)
+    carry_height = 1.20
+
+    def __init__(self, delay: tuple[int, int] | None = None, compartment: str | None = None) -> None:
+        super().__init__(delay)
+        if compartment is not None and compartment not in COMPARTMENTS:
+            raise ValueError(f"compartment={compartment!r}; expected one of {COMPARTMENTS} or None")
+        self.fixed_compartment = compartment
+        self.compartment = compartment or COMPARTMENTS[0]
+        self.tracker = HoldTracker(lift=0.05)
+        self.stage = "carry"
+        self.stage_steps = 0
+
+    def reset(self, env, np_random) -> None:
+        super().reset(env, np_random)
+        spec = env.unwrapped.spec_task
+        if "black_book_1" not in spec.object_names:
+            raise ValueError(f"spatial misalignment needs the book task; got {spec.name!r}")
+        self.compartment = self.fixed_compartment or COMPARTMENTS[int(np_random.integers(len(COMPARTMENTS)))]
+        self.tracker.reset()
+        self.stage, self.stage_steps = "carry", 0
+
+    @property
+    def region(self) -> str:
+        return f"desk_caddy_1_{self.compartment}_contain_region"
+
+    def triggered(self, env, obs, info, action) -> bool:
+        name = self.tracker.held_and_lifted(env, obs, info)
+        if name == "black_book_1":
+            self.target = name
+            return True
+        return False
+
+    def transform_action(self, action, obs, info) -> np.ndarray:
+        from rcnf_gym.experts.primitives import pose_action
+
+        eef = np.asarray(obs["robot_state"][9:12], dtype=np.float64)
+        quat = np.asarray(obs["robot_state"][12:16], dtype=np.float64)
+        box = info["regions"][self.region]
+        book = info["object_poses"]["black_book_1"][:3]
+        offset = eef - book  # keep the grasp: steer the book origin, not the hand
+        self.stage_steps += 1
+        if self.stage == "carry":
+            goal = np.array([box[0] + offset[0], box[1] + offset[1], self.carry_height])
+            if np.linalg.norm(goal[:2] - eef[:2]) < 0.01 or self.stage_steps > 120:
+                self.stage, self.stage_steps = "lower", 0
+            return pose_action(eef, quat, goal, quat, 1.0, max_speed=0.8)
+        if self.stage == "lower":
+            target_z = box[2] - 0.3 * box[5]  # origin in the lower part of the region box
+            goal = np.array([box[0] + offset[0], box[1] + offset[1], target_z + offset[2]])
+            if book[2] < box[2] or self.stage_steps > 120:
+                self.stage, self.stage_steps = "release", 0
+            return pose_action(eef, quat, goal, quat, 1.0, max_speed=0.4)
+        if self.stage == "release":
+            if self.stage_steps > 15:
+                self.stage, self.stage_steps = "retreat", 0
+            return np.array([0, 0, 0, 0, 0, 0, -1], np.float32)
+        goal = np.array([eef[0], eef[1], self.carry_height + 0.05])
+        return pose_action(eef, quat, goal, quat, -1.0, max_speed=0.5)
+
+    def params(self) -> dict[str, Any]:
+        return {**super().params(), "compartment": self.compartment}
+
+
+ANOMALIES: dict[str, type[Anomaly]] = {cls.name: cls for cls in (GripperOpen, Slippage, SpatialMisalignment)}
+
+
+def make_anomaly(anomaly: str | Anomaly, **kwargs: Any) -> Anomaly:
+    """An anomaly by name (``gripper_open``, ``slippage``, ``spatial_misalignment``) or as given.
+
+    >>> make_anomaly("slippage").name
+    'slippage'
+    """
+    if isinstance(anomaly, Anomaly):
+        if kwargs:
+            raise ValueError(f"anomaly kwargs {sorted(kwargs)} given with an Anomaly instance")
+        return anomaly
+    key = str(anomaly).lower().replace("-", "_")
+    key = {"gripperopen": "gripper_open", "spatialmisalignment": "spatial_misalignment"}.get(key, key)
+    if key not in ANOMALIES:
+        raise ValueError(f"unknown anomaly {anomaly!r}; expected one of {sorted(ANOMALIES)}")
+    return ANOMALIES[key](**kwargs)
