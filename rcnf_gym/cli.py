@@ -44,6 +44,24 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _build_benchmark(args: argparse.Namespace) -> int:
+    """Roll the experts under each anomaly on held-out init states: the LIBERO-Anomaly-10 file."""
+    from rcnf_gym.data.benchmark import benchmark_jobs
+    from rcnf_gym.data.collect import collect, parse_tasks
+
+    jobs = benchmark_jobs(parse_tasks(args.tasks), args.episodes)
+    env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
+    report = collect(
+        jobs,
+        args.out,
+        workers=args.workers,
+        env_kwargs=env_kwargs,
+        file_attrs={"benchmark": "LIBERO-Anomaly-10"},
+    )
+    _print_collect_report(report, args.out)
+    return 0
+
+
 def _print_collect_report(report: dict, out) -> None:
     failures = report["failures"]
     print(
@@ -76,6 +94,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
     p.add_argument("--num-points", type=int, default=64)
     p.set_defaults(func=_collect)
+
+    p = sub.add_parser("build-benchmark", help=_build_benchmark.__doc__)
+    p.add_argument("--tasks", default="all")
+    p.add_argument("--episodes", type=int, default=10, help="episodes per task and anomaly (and compartment)")
+    p.add_argument("--out", default="data/libero_anomaly10.h5")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
+    p.add_argument("--num-points", type=int, default=64)
+    p.set_defaults(func=_build_benchmark)
 
     from rcnf_gym.detectors.rcnf.cli import add_calibrate_parser, add_train_parser
 

@@ -54,15 +54,20 @@ def split_of(init_state_id: int) -> str:
 
 @dataclass(frozen=True)
 class EpisodeJob:
-    """One episode to roll out."""
+    """One episode to roll out; with ``anomaly`` (and its kwargs as sorted pairs) under that anomaly."""
 
     task_index: int
     init_state_id: int
     seed: int
+    anomaly: str = ""
+    anomaly_kwargs: tuple[tuple[str, Any], ...] = ()
 
     @property
     def name(self) -> str:
-        return episode_name(self.task_index, self.init_state_id, self.seed)
+        tag = "".join(f"_{v}" for _, v in self.anomaly_kwargs)
+        return episode_name(
+            self.task_index, self.init_state_id, self.seed, f"_{self.anomaly}{tag}" if self.anomaly else ""
+        )
 
 
 def parse_tasks(spec: str | Sequence[str]) -> list[int]:
@@ -118,6 +123,8 @@ def run_expert_episode(env, expert, job: EpisodeJob, step_hook: Callable | None 
         rec["object_poses"].append([info["object_poses"].get(n, np.full(7, np.nan)) for n in names])
         rec["phase"].append(expert.phase)
         rec["is_success"].append(bool(info["is_success"]))
+        if labelled:
+            rec["anomaly_label"].append(info["anomaly_label"])
         obs, _, _, _, info = env.step(action)
         if expert.done:
             idle += 1
@@ -131,6 +138,8 @@ def run_expert_episode(env, expert, job: EpisodeJob, step_hook: Callable | None 
     else:
         reason = ""
     episode = {k: np.asarray(v) for k, v in rec.items()}
+    if labelled:
+        episode["anomaly_label"] = episode["anomaly_label"].astype(np.int8)
     episode["object_names"] = names
     episode["attrs"] = {
         "task_index": job.task_index,
@@ -143,6 +152,11 @@ def run_expert_episode(env, expert, job: EpisodeJob, step_hook: Callable | None 
         "reason": reason,
         "expert_params": expert.params,
     }
+    if labelled:
+        anomaly = env.anomaly
+        episode["attrs"].update(
+            anomaly_type=anomaly.name, t_anomaly=int(env.t_anomaly), anomaly_params=anomaly.params()
+        )
     return episode
 
 

@@ -1,0 +1,40 @@
+"""The LIBERO-Anomaly-10 benchmark: expert rollouts under each anomaly on held-out init states.
+
+Gripper Open and Slippage run on all ten tasks, Spatial Misalignment on the book task towards each
+of the three wrong compartments, all on the ``test`` init states (40-49) with seeds from the
+benchmark's own range; each task also gets as many normal (successful) episodes as it has
+anomalous ones. Episodes whose anomaly never triggered are reported and left out.
+
+>>> jobs = benchmark_jobs([5], episodes=2)
+>>> sorted({j.anomaly for j in jobs}), len(jobs)
+(['', 'gripper_open', 'slippage', 'spatial_misalignment'], 20)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob
+from rcnf_gym.envs.tasks import BOOK_TASK_INDEX
+from rcnf_gym.wrappers.anomalies import COMPARTMENTS
+
+EVERY_TASK_ANOMALIES = ("gripper_open", "slippage")
+
+
+def benchmark_jobs(tasks: Iterable[int], episodes: int = 10, split: str = "test") -> list[EpisodeJob]:
+    """``episodes`` rollouts per (task, anomaly [, compartment]) and as many normal ones per task."""
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes}; expected at least 1 per task and anomaly")
+    pool = SPLITS[split]
+    jobs: list[EpisodeJob] = []
+    for task in tasks:
+        variants: list[tuple[str, tuple]] = [(a, ()) for a in EVERY_TASK_ANOMALIES]
+        if task == BOOK_TASK_INDEX:
+            variants += [("spatial_misalignment", (("compartment", c),)) for c in COMPARTMENTS]
+        counter = 0
+        for anomaly, kwargs in variants + [("", ())] * len(variants):
+            for _ in range(episodes):
+                seed = SEED_BASE["benchmark"] + task * 10_000 + counter
+                jobs.append(EpisodeJob(task, pool[counter % len(pool)], seed, anomaly, kwargs))
+                counter += 1
+    return jobs
