@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -103,10 +103,11 @@ def demo_jobs(tasks: Iterable[int], episodes: int, splits: Sequence[str] = DEMO_
 
 
 # ----------------------------------------------------------------------------- rollout
-def run_expert_episode(env, expert, job: EpisodeJob, step_hook: Callable | None = None) -> dict[str, Any]:
+def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     """Roll the expert out for one job; returns the episode dict with ``attrs`` (success, reason).
 
-    ``step_hook(t, obs, info)`` may read extra per-step data into the record (benchmark labels).
+    Under an :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` the per-frame ``anomaly_label`` and
+    the anomaly's ``t_anomaly`` and parameters are recorded too.
     """
     obs, info = env.reset(seed=job.seed, options={"init_state_id": job.init_state_id})
     expert.reset(job.seed)
@@ -114,6 +115,9 @@ def run_expert_episode(env, expert, job: EpisodeJob, step_hook: Callable | None 
     rec: dict[str, list] = {
         k: [] for k in ("actions", "robot_state", "points", "object_poses", "phase", "is_success")
     }
+    labelled = "anomaly_label" in info  # under an AnomalyInjectionWrapper: record the labels too
+    if labelled:
+        rec["anomaly_label"] = []
     idle = 0
     for _ in range(MAX_STEPS):
         action = np.asarray(expert(obs, info), dtype=np.float32)
