@@ -251,6 +251,10 @@ class LiberoEnv(gym.Env):
         qpos = self.sim.data._data.qpos
         return {name: float(qpos[adr]) for name, adr in self.articulation_qpos_adr.items()}
 
+    def eval_predicate(self, *state: str) -> bool:
+        """LIBERO's own predicate on any state, e.g. ``eval_predicate("in", "black_book_1", region)``."""
+        return bool(self.libero.env._eval_predicate([s.lower() for s in state[:1]] + list(state[1:])))
+
     def region_boxes(self) -> dict[str, np.ndarray]:
         """Every goal-region site as ``(cx, cy, cz, hx, hy, hz)``: world centre and half-extent.
 

@@ -18,7 +18,6 @@ FINGER_GEOMS = (
     "gripper0_finger1_collision",
     "gripper0_finger2_collision",
 )
-OPEN_FINGER_GAP = 0.075  # metres; the open Panda gripper is ~0.079 apart
 
 
 class Anomaly:
@@ -72,41 +71,84 @@ def movable_objects(env) -> list[str]:
     ]
 
 
-def nearest_object(env, info: dict, eef_pos: np.ndarray) -> tuple[str, float]:
-    """The movable object of interest closest to the grip site, and its distance."""
-    best, dist = None, np.inf
-    for name in movable_objects(env):
-        d = float(np.linalg.norm(info["object_poses"][name][:3] - eef_pos))
-        if d < dist:
-            best, dist = name, d
-    if best is None:
-        raise ValueError(f"task {env.unwrapped.spec_task.name} has no movable object of interest")
-    return best, dist
+class SceneProbe:
+    """Geometry questions about a LiberoEnv scene: object geoms, distances, finger contacts."""
+
+    def __init__(self, env) -> None:
+        import mujoco
+
+        from rcnf_gym.envs.points import subtree_geoms
+
+        self.base = env.unwrapped
+        model = self.base.model
+        self.objects = movable_objects(env)
+        if not self.objects:
+            raise ValueError(f"task {self.base.spec_task.name} has no movable object of interest")
+        self.geoms = {}
+        for name in self.objects:
+            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{name}_main")
+            self.geoms[name] = subtree_geoms(model, body, collision_only=True)
+        self.fingers = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS])
+        if (self.fingers < 0).any():
+            raise RuntimeError(f"finger geoms {FINGER_GEOMS} not all found in the model")
+        self.finger_sides = np.array([1, 2, 1, 2])
+
+    def distance(self, name: str, point: np.ndarray) -> float:
+        """Distance from ``point`` to the nearest collision-geom centre of an object."""
+        centres = self.base.sim.data._data.geom_xpos[self.geoms[name]]
+        return float(np.min(np.linalg.norm(centres - point, axis=1)))
+
+    def nearest(self, point: np.ndarray) -> tuple[str, float]:
+        """The movable object of interest closest to ``point``, and its distance."""
+        dists = {name: self.distance(name, point) for name in self.objects}
+        name = min(dists, key=dists.get)
+        return name, dists[name]
+
+    def pinched(self, name: str) -> bool:
+        """True when both fingers touch the object (it is held between them)."""
+        data = self.base.sim.data._data
+        sides = set()
+        geoms = self.geoms[name]
+        for c in data.contact[: data.ncon]:
+            for finger, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                hit = np.nonzero(self.fingers == finger)[0]
+                if hit.size and other in geoms:
+                    sides.add(int(self.finger_sides[hit[0]]))
+        return len(sides) == 2
 
 
-def finger_gap(obs: dict) -> float:
-    return float(obs["robot_state"][7] - obs["robot_state"][8])
+def probe_for(env, cached: SceneProbe | None = None):
+    """The scene probe of an env: its own ``scene_probe()`` if it has one, else a :class:`SceneProbe`."""
+    base = env.unwrapped
+    if cached is not None and getattr(cached, "base", None) is base:
+        return cached
+    own = getattr(base, "scene_probe", None)
+    return own() if callable(own) else SceneProbe(env)
+
+
+def eef_position(obs: dict) -> np.ndarray:
+    return np.asarray(obs["robot_state"][9:12], dtype=np.float64)
 
 
 class HoldTracker:
-    """Tracks whether an object is held and lifted: near the grip site, fingers closed on it, raised."""
+    """Whether an object is held (pinched by both fingers) and lifted above where it rested."""
 
-    def __init__(self, lift: float = 0.03, near: float = 0.10) -> None:
-        self.lift, self.near = lift, near
+    def __init__(self, lift: float = 0.03) -> None:
+        self.lift = lift
         self.rest_z: dict[str, float] = {}
+        self.probe: SceneProbe | None = None
 
-    def reset(self) -> None:
+    def reset(self, env) -> None:
         self.rest_z = {}
+        self.probe = probe_for(env, self.probe)
 
     def held_and_lifted(self, env, obs: dict, info: dict) -> str | None:
-        eef = np.asarray(obs["robot_state"][9:12], dtype=np.float64)
-        for name in movable_objects(env):
-            z = float(info["object_poses"][name][2])
-            self.rest_z.setdefault(name, z)
-        name, dist = nearest_object(env, info, eef)
-        lifted = info["object_poses"][name][2] - self.rest_z[name] > self.lift
-        if dist < self.near and finger_gap(obs) < OPEN_FINGER_GAP and lifted:
-            return name
+        for name in self.probe.objects:
+            self.rest_z.setdefault(name, float(info["object_poses"][name][2]))
+        for name in self.probe.objects:
+            lifted = info["object_poses"][name][2] - self.rest_z[name] > self.lift
+            if lifted and self.probe.pinched(name):
+                return name
         return None
 
 
@@ -120,13 +162,17 @@ class GripperOpen(Anomaly):
 
     name = "gripper_open"
 
-    def __init__(self, delay: tuple[int, int] | None = None, near: float = 0.06) -> None:
+    def __init__(self, delay: tuple[int, int] | None = None, near: float = 0.07) -> None:
         super().__init__(delay)
         self.near = near
+        self.probe: SceneProbe | None = None
+
+    def reset(self, env, np_random) -> None:
+        super().reset(env, np_random)
+        self.probe = probe_for(env, self.probe)
 
     def triggered(self, env, obs, info, action) -> bool:
-        eef = np.asarray(obs["robot_state"][9:12], dtype=np.float64)
-        name, dist = nearest_object(env, info, eef)
+        name, dist = self.probe.nearest(eef_position(obs))
         if action[6] > 0 and dist < self.near:
             self.target = name
             return True
@@ -157,7 +203,7 @@ class Slippage(Anomaly):
 
     def reset(self, env, np_random) -> None:
         super().reset(env, np_random)
-        self.tracker.reset()
+        self.tracker.reset(env)
 
     def triggered(self, env, obs, info, action) -> bool:
         name = self.tracker.held_and_lifted(env, obs, info)
@@ -221,7 +267,7 @@ class SpatialMisalignment(Anomaly):
         if "black_book_1" not in spec.object_names:
             raise ValueError(f"spatial misalignment needs the book task; got {spec.name!r}")
         self.compartment = self.fixed_compartment or COMPARTMENTS[int(np_random.integers(len(COMPARTMENTS)))]
-        self.tracker.reset()
+        self.tracker.reset(env)
         self.stage, self.stage_steps = "carry", 0
 
     @property

@@ -20,6 +20,21 @@ class ToyArm(gym.Env):
         self.pose_bodies = {"cube": 0, "table": 1}
         self.actions = []
 
+    def scene_probe(self):
+        """Distances to the cube for the anomalies' triggers (a LiberoEnv measures its MuJoCo scene)."""
+        arm = self
+
+        class Probe:
+            base, objects = arm, ["cube"]
+
+            def nearest(self, point):
+                return "cube", float(np.linalg.norm(point - np.array([0.1, 0, 0])))
+
+            def pinched(self, name):
+                return False
+
+        return Probe()
+
     def _obs(self):
         state = np.zeros(16, np.float32)
         state[7], state[8] = 0.04, -0.04
