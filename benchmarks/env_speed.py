@@ -56,6 +56,14 @@ def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
     for s in range(resets):
         geometry.reset(seed=s)
     reset_s = (time.perf_counter() - t0) / resets
+    # the work LiberoEnv adds to a raw step (points, robot state, info), timed on its own: on a
+    # shared machine this is steadier than the difference of two noisy step rates
+    calls = 1000
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        _, point_info = geometry._observe()
+        geometry._info(False, point_info)
+    added_s = (time.perf_counter() - t0) / calls
     for env in (raw, geometry, segmentation):
         env.close()
     return {
@@ -66,18 +74,21 @@ def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
         "geometry_overhead": per_step["geometry"] / per_step["raw"] - 1,
         "segmentation_overhead": per_step["segmentation"] / per_step["raw"] - 1,
         "reset_s": reset_s,
+        "added_ms_per_step": 1e3 * added_s,
+        "added_share_of_raw_step": added_s / per_step["raw"],
     }
 
 
 def to_markdown(rows: list[dict]) -> str:
     lines = [
-        "| task | raw LIBERO steps/s | LiberoEnv geometry steps/s | overhead | LiberoEnv segmentation steps/s | overhead | reset s |",
-        "|---|---|---|---|---|---|---|",
+        "| task | raw LIBERO steps/s | geometry steps/s | overhead | added work per step | segmentation steps/s | overhead | reset s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['task']} | {r['raw_steps_per_s']:.1f} | {r['geometry_steps_per_s']:.1f} | "
-            f"{100 * r['geometry_overhead']:+.1f}% | {r['segmentation_steps_per_s']:.1f} | "
+            f"{100 * r['geometry_overhead']:+.1f}% | {r['added_ms_per_step']:.2f} ms "
+            f"({100 * r['added_share_of_raw_step']:.1f}%) | {r['segmentation_steps_per_s']:.1f} | "
             f"{100 * r['segmentation_overhead']:+.1f}% | {r['reset_s']:.3f} |"
         )
     return "\n".join(lines) + "\n"
