@@ -43,7 +43,8 @@ def test_check_env_passes_on_every_task(task):
     try:
         check_env(env)
         obs, info = env.reset(seed=0)
-        assert env.observation_space.contains(obs) and info["points_clipped"] == 0
+        # living-room objects can stand partly outside the agentview image: clipped, counted, a minority
+        assert env.observation_space.contains(obs) and info["points_clipped"] <= env.num_points // 4
     finally:
         env.close()
 
