@@ -62,6 +62,28 @@ def _build_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _show_episode(args: argparse.Namespace) -> int:
+    """Plot one episode (object heights, gripper, phase, label) and optionally save rendered frames."""
+    from rcnf_gym.eval.episode_plot import (
+        load_episode,
+        plot_episode,
+        render_frames,
+        save_frame_strip,
+        save_gif,
+    )
+
+    name, episode = load_episode(args.file, args.episode)
+    out = args.out or f"runs/episodes/{name}.png"
+    print(f"plot: {plot_episode(name, episode, out)}")
+    if args.frames or args.gif:
+        frames = render_frames(episode, every=args.every)
+        if args.frames:
+            print(f"frames: {save_frame_strip(frames, args.frames)}")
+        if args.gif:
+            print(f"gif: {save_gif(frames, args.gif)}")
+    return 0
+
+
 def _print_collect_report(report: dict, out) -> None:
     failures = report["failures"]
     print(
@@ -103,6 +125,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
     p.add_argument("--num-points", type=int, default=64)
     p.set_defaults(func=_build_benchmark)
+
+    p = sub.add_parser("show-episode", help=_show_episode.__doc__)
+    p.add_argument("file")
+    p.add_argument("--episode", default="0", help="position in the file or group name")
+    p.add_argument("--out", default=None, help="plot path (default runs/episodes/<name>.png)")
+    p.add_argument("--frames", default=None, help="save a frame strip PNG here (renders the scene)")
+    p.add_argument("--gif", default=None, help="save an agentview GIF here (renders the scene)")
+    p.add_argument("--every", type=int, default=10, help="render every k-th frame")
+    p.set_defaults(func=_show_episode)
 
     from rcnf_gym.detectors.rcnf.cli import add_calibrate_parser, add_train_parser
 

@@ -118,6 +118,8 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     labelled = "anomaly_label" in info  # under an AnomalyInjectionWrapper: record the labels too
     if labelled:
         rec["anomaly_label"] = []
+    rec["states"] = []
+    libero = env.unwrapped.libero
     idle = 0
     for _ in range(MAX_STEPS):
         action = np.asarray(expert(obs, info), dtype=np.float32)
@@ -127,6 +129,7 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
         rec["object_poses"].append([info["object_poses"].get(n, np.full(7, np.nan)) for n in names])
         rec["phase"].append(expert.phase)
         rec["is_success"].append(bool(info["is_success"]))
+        rec["states"].append(libero.get_sim_state())
         if labelled:
             rec["anomaly_label"].append(info["anomaly_label"])
         obs, _, _, _, info = env.step(action)

@@ -12,6 +12,7 @@ Layout (``SCHEMA_VERSION`` 1; demonstrations and benchmark rollouts share it)::
         phase              (L,)       bytes    expert phase at frame t
         is_success         (L,)       bool     LIBERO's predicate at frame t
         [anomaly_label]    (L,)       int8     benchmark rollouts: 0 before t_anomaly, 1 from it on
+        [states]           (L, S)     float64  flattened MuJoCo state (time, qpos, qvel), for replay and rendering
         attrs: task_index, task_name, prompt, init_state_id, seed, split, success, length,
                expert_params (JSON) [, anomaly_type, t_anomaly, anomaly_params (JSON)]
 
@@ -31,7 +32,7 @@ import numpy as np
 FILE_KIND = "rcnf-gym-episodes"
 SCHEMA_VERSION = 1
 STEP_KEYS = ("actions", "robot_state", "points", "object_poses", "phase", "is_success")
-OPTIONAL_STEP_KEYS = ("anomaly_label",)
+OPTIONAL_STEP_KEYS = ("anomaly_label", "states")
 JSON_ATTRS = ("expert_params", "anomaly_params")
 
 
