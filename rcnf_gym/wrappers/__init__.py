@@ -1,4 +1,4 @@
-"""Gymnasium wrappers: anomaly injection (and, with later issues, monitoring and recovery)."""
+"""Gymnasium wrappers: anomaly injection, detector monitoring (and, with a later issue, recovery)."""
 
 from rcnf_gym.wrappers.anomalies import (
     ANOMALIES,
@@ -9,6 +9,7 @@ from rcnf_gym.wrappers.anomalies import (
     make_anomaly,
 )
 from rcnf_gym.wrappers.anomaly_injection import AnomalyInjectionWrapper
+from rcnf_gym.wrappers.monitor import RCNFMonitorWrapper, VectorRCNFMonitor
 
 __all__ = [
     "ANOMALIES",
@@ -18,4 +19,6 @@ __all__ = [
     "Slippage",
     "SpatialMisalignment",
     "make_anomaly",
+    "RCNFMonitorWrapper",
+    "VectorRCNFMonitor",
 ]

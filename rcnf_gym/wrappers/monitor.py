@@ -1,0 +1,206 @@
+"""``RCNFMonitorWrapper``: score a sliding window of the last T frames with any ``Detector``.
+
+Every reset's and step's ``info`` gets
+
+- ``anomaly_score`` (float): the detector's score of the window ending at this frame;
+- ``anomaly_threshold`` (float): the calibrated threshold of the current task, or the user's value;
+- ``anomaly_detected`` (bool): ``score > threshold`` once the window is full.
+
+Before T frames exist, the window is padded by repeating the episode's first frame (the robot is
+at rest after the settle steps, so the padded window looks like the start of a demonstration) and
+scored all the same; ``anomaly_detected`` stays False during those first ``T - 1`` frames. The window
+lives inside the wrapper, so each sub-env of a vector env keeps its own (gymnasium's next-step
+autoreset then needs nothing special).
+
+>>> import gymnasium as gym, rcnf_gym
+>>> env = RCNFMonitorWrapper(gym.make("Libero10-v0", task=5), rcnf_gym.detectors.load("runs/rcnf/model.pt"))  # doctest: +SKIP
+>>> obs, info = env.reset(seed=0)  # doctest: +SKIP
+>>> info["anomaly_score"], info["anomaly_detected"]  # doctest: +SKIP
+(-412.7, False)
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+
+class FrameWindow:
+    """The last ``length`` frames of one episode, padded with its first frame until full."""
+
+    def __init__(self, length: int) -> None:
+        if length < 1:
+            raise ValueError(f"window length {length}; expected >= 1")
+        self.length = length
+        self.points: deque[np.ndarray] = deque(maxlen=length)
+        self.robot_state: deque[np.ndarray] = deque(maxlen=length)
+        self.count = 0
+
+    def restart(self, obs: dict) -> None:
+        self.points.clear()
+        self.robot_state.clear()
+        self.count = 0
+        self.push(obs)
+
+    def push(self, obs: dict) -> None:
+        points = np.asarray(obs["points"], dtype=np.float32)
+        state = np.asarray(obs["robot_state"], dtype=np.float32)
+        if not (np.isfinite(points).all() and np.isfinite(state).all()):
+            raise ValueError(
+                "observation has NaN or inf in 'points' or 'robot_state'; the monitor needs finite frames"
+            )
+        if not self.points:  # pad with the first frame
+            for _ in range(self.length - 1):
+                self.points.append(points)
+                self.robot_state.append(state)
+        self.points.append(points)
+        self.robot_state.append(state)
+        self.count += 1
+
+    @property
+    def full(self) -> bool:
+        return self.count >= self.length
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(T, N, 2)`` points and ``(T, 16)`` robot state of the window."""
+        return np.stack(self.points), np.stack(self.robot_state)
+
+
+def detector_window(detector) -> int:
+    """The window length T a detector was trained with."""
+    for attr in ("window", "T"):
+        value = getattr(detector, attr, None)
+        if isinstance(value, int | np.integer):
+            return int(value)
+    config = getattr(detector, "config", None)
+    for attr in ("window", "T", "time_steps"):
+        value = getattr(config, attr, None)
+        if isinstance(value, int | np.integer):
+            return int(value)
+    raise ValueError(f"cannot tell the window length of {type(detector).__name__}; pass window=")
+
+
+def resolve_threshold(detector, task: str, threshold: float | dict | None) -> float:
+    """The user's threshold (a float, or a dict per task), else the detector's calibrated one."""
+    if isinstance(threshold, dict):
+        if task not in threshold:
+            raise ValueError(f"no threshold for task {task!r}; thresholds given for {sorted(threshold)}")
+        return float(threshold[task])
+    if threshold is not None:
+        return float(threshold)
+    return float(detector.threshold(task))
+
+
+class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Adds ``anomaly_score``, ``anomaly_threshold`` and ``anomaly_detected`` to every info.
+
+    Args:
+        env: an env whose observations hold ``points`` and ``robot_state`` and whose info holds
+            ``task_name`` (any LiberoEnv stack does).
+        detector: any :class:`~rcnf_gym.detectors.Detector`.
+        window: T (default: the detector's).
+        threshold: a float for every task, a dict per task, or None for the calibrated ones.
+    """
+
+    def __init__(
+        self, env: gym.Env, detector, window: int | None = None, threshold: float | dict | None = None
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, window=window, threshold=threshold)
+        gym.Wrapper.__init__(self, env)
+        self.detector = detector
+        self.window = FrameWindow(window or detector_window(detector))
+        self.threshold_setting = threshold
+        self.task: str | None = None
+        self.threshold = float("nan")
+        self.scores: list[float] = []
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        task = info["task_name"]
+        if task != self.task:
+            self.task = task
+            self.threshold = resolve_threshold(self.detector, task, self.threshold_setting)
+        self.window.restart(obs)
+        self.scores = []
+        return obs, self._score(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.window.push(obs)
+        return obs, reward, terminated, truncated, self._score(info)
+
+    def _score(self, info: dict) -> dict[str, Any]:
+        points, state = self.window.arrays()
+        batch = {"points": points[None], "robot_state": state[None], "task": [self.task]}
+        score = float(np.asarray(self.detector.score(batch), dtype=np.float64)[0])
+        self.scores.append(score)
+        info = dict(info)
+        info["anomaly_score"] = score
+        info["anomaly_threshold"] = self.threshold
+        info["anomaly_detected"] = bool(self.window.full and score > self.threshold)
+        return info
+
+
+class VectorRCNFMonitor(gym.vector.VectorWrapper):
+    """The monitor for a whole vector env: one window per sub-env, all scored in one batched call.
+
+    Handles gymnasium 1.x next-step autoreset: the step after a sub-env ends returns its reset
+    observation, which starts that sub-env's window afresh. ``infos`` get the same three keys as
+    :class:`RCNFMonitorWrapper`, as arrays over the sub-envs (with gymnasium's ``_key`` masks).
+    """
+
+    def __init__(
+        self,
+        env: gym.vector.VectorEnv,
+        detector,
+        window: int | None = None,
+        threshold: float | dict | None = None,
+    ) -> None:
+        super().__init__(env)
+        self.detector = detector
+        length = window or detector_window(detector)
+        self.windows = [FrameWindow(length) for _ in range(self.num_envs)]
+        self.threshold_setting = threshold
+        self.restart_next = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed=None, options=None):
+        obs, infos = self.env.reset(seed=seed, options=options)
+        for i, window in enumerate(self.windows):
+            window.restart(_sub_obs(obs, i))
+        self.restart_next[:] = False
+        return obs, self._score(infos)
+
+    def step(self, actions):
+        obs, rewards, terminated, truncated, infos = self.env.step(actions)
+        for i, window in enumerate(self.windows):
+            if self.restart_next[i]:
+                window.restart(_sub_obs(obs, i))
+            else:
+                window.push(_sub_obs(obs, i))
+        self.restart_next = np.asarray(terminated) | np.asarray(truncated)
+        return obs, rewards, terminated, truncated, self._score(infos)
+
+    def _score(self, infos: dict) -> dict:
+        tasks = [str(t) for t in infos["task_name"]]
+        arrays = [w.arrays() for w in self.windows]
+        batch = {
+            "points": np.stack([a[0] for a in arrays]),
+            "robot_state": np.stack([a[1] for a in arrays]),
+            "task": tasks,
+        }
+        scores = np.asarray(self.detector.score(batch), dtype=np.float64)
+        thresholds = np.array([resolve_threshold(self.detector, t, self.threshold_setting) for t in tasks])
+        full = np.array([w.full for w in self.windows])
+        infos = dict(infos)
+        mask = np.ones(self.num_envs, dtype=bool)
+        infos["anomaly_score"], infos["_anomaly_score"] = scores, mask
+        infos["anomaly_threshold"], infos["_anomaly_threshold"] = thresholds, mask.copy()
+        infos["anomaly_detected"], infos["_anomaly_detected"] = full & (scores > thresholds), mask.copy()
+        return infos
+
+
+def _sub_obs(obs: dict, i: int) -> dict:
+    return {"points": obs["points"][i], "robot_state": obs["robot_state"][i]}

@@ -1,0 +1,148 @@
+"""Monitor bookkeeping on a stand-in env and detector (a mock is fine here), plus one real-env run."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from rcnf_gym.wrappers import RCNFMonitorWrapper, VectorRCNFMonitor
+
+MONITOR_KEYS = {"anomaly_score": float, "anomaly_threshold": float, "anomaly_detected": bool}
+
+
+class Jump(gym.Env):
+    """Points sit still, then jump by 0.5 at frame ``jump_at``; episodes end after ``length`` steps."""
+
+    observation_space = gym.spaces.Dict(
+        {
+            "points": gym.spaces.Box(-1, 1, (4, 2), np.float32),
+            "robot_state": gym.spaces.Box(-np.inf, np.inf, (16,), np.float32),
+        }
+    )
+    action_space = gym.spaces.Box(-1, 1, (7,), np.float32)
+
+    def __init__(self, jump_at=6, length=10, task="TASK_A"):
+        self.jump_at, self.length, self.task = jump_at, length, task
+
+    def _obs(self):
+        shift = 0.5 if self.t >= self.jump_at else 0.0
+        return {
+            "points": np.full((4, 2), -0.2 + shift, np.float32),
+            "robot_state": np.full(16, self.t, np.float32),
+        }
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {"task_name": self.task}
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), 0.0, False, self.t >= self.length, {"task_name": self.task}
+
+
+class StepDetector:
+    """Score = the biggest frame-to-frame point change in the window (trivially separable)."""
+
+    window = 4
+
+    def __init__(self):
+        self.calls = []
+
+    def score(self, batch):
+        self.calls.append(batch)
+        p = np.asarray(batch["points"])
+        return np.abs(np.diff(p, axis=1)).max(axis=(1, 2, 3)) * 10.0
+
+    def threshold(self, task):
+        return {"TASK_A": 1.0, "TASK_B": 2.0}[task]
+
+
+def test_info_keys_and_types_are_identical_on_reset_and_step():
+    env = RCNFMonitorWrapper(Jump(), StepDetector())
+    _, info = env.reset(seed=0)
+    infos = [info] + [env.step(np.zeros(7))[4] for _ in range(5)]
+    for info in infos:
+        for key, kind in MONITOR_KEYS.items():
+            assert type(info[key]) is kind, key
+
+
+def test_score_equals_the_detectors_score_of_the_same_window():
+    detector = StepDetector()
+    env = RCNFMonitorWrapper(Jump(jump_at=3), detector)
+    obs, info = env.reset(seed=0)
+    frames = [obs]
+    for _ in range(6):
+        obs, *_, info = env.step(np.zeros(7))
+        frames.append(obs)
+    window = {
+        "points": np.stack([f["points"] for f in frames[-4:]])[None],
+        "robot_state": np.stack([f["robot_state"] for f in frames[-4:]])[None],
+        "task": ["TASK_A"],
+    }
+    assert info["anomaly_score"] == float(StepDetector().score(window)[0])
+    np.testing.assert_array_equal(detector.calls[-1]["robot_state"][0, :, 0], [3, 4, 5, 6])
+
+
+def test_padded_window_before_it_is_full_and_detection_at_the_right_step():
+    env = RCNFMonitorWrapper(Jump(jump_at=6), StepDetector())
+    obs, info = env.reset(seed=0)
+    detector_calls = env.detector.calls
+    np.testing.assert_array_equal(detector_calls[0]["robot_state"][0, :, 0], [0, 0, 0, 0])  # frame 0 repeated
+    detected = [info["anomaly_detected"]] + [env.step(np.zeros(7))[4]["anomaly_detected"] for _ in range(9)]
+    # the jump between frames 5 and 6 is inside the windows ending at frames 6, 7 and 8
+    assert detected == [False] * 6 + [True] * 3 + [False]
+
+
+def test_user_thresholds_override_the_calibrated_ones():
+    assert RCNFMonitorWrapper(Jump(), StepDetector(), threshold=0.5).reset()[1]["anomaly_threshold"] == 0.5
+    assert RCNFMonitorWrapper(Jump(task="TASK_B"), StepDetector()).reset()[1]["anomaly_threshold"] == 2.0
+    with pytest.raises(ValueError, match="no threshold for task 'TASK_A'"):
+        RCNFMonitorWrapper(Jump(), StepDetector(), threshold={"TASK_B": 1.0}).reset()
+
+
+def test_nan_observation_is_a_clear_error():
+    class Broken(Jump):
+        def _obs(self):
+            obs = super()._obs()
+            obs["points"][0, 0] = np.nan
+            return obs
+
+    with pytest.raises(ValueError, match="NaN or inf"):
+        RCNFMonitorWrapper(Broken(), StepDetector()).reset()
+
+
+@pytest.mark.parametrize("vector_cls", [gym.vector.SyncVectorEnv, gym.vector.AsyncVectorEnv])
+def test_per_env_monitor_in_vector_envs_with_next_step_autoreset(vector_cls):
+    kwargs = {"context": "spawn"} if vector_cls is gym.vector.AsyncVectorEnv else {}
+    envs = vector_cls([lambda: RCNFMonitorWrapper(Jump(jump_at=20, length=5), StepDetector())] * 2, **kwargs)
+    try:
+        obs, infos = envs.reset(seed=0)
+        assert infos["anomaly_score"].dtype == np.float64 and infos["anomaly_detected"].dtype == bool
+        for _ in range(12):  # crosses two autoresets
+            obs, _, _, truncated, infos = envs.step(envs.action_space.sample())
+            assert not infos["anomaly_detected"].any()  # windows restart with each episode: no spurious jump
+            assert infos["anomaly_score"].dtype == np.float64
+    finally:
+        envs.close()
+
+
+def test_vector_monitor_scores_all_sub_envs_in_one_call_and_restarts_windows():
+    detector = StepDetector()
+    envs = VectorRCNFMonitor(gym.vector.SyncVectorEnv([lambda: Jump(jump_at=3, length=5)] * 3), detector)
+    obs, infos = envs.reset(seed=0)
+    assert len(detector.calls) == 1 and detector.calls[0]["points"].shape == (3, 4, 4, 2)
+    scores, detected = [infos["anomaly_score"][0]], [bool(infos["anomaly_detected"][0])]
+    for _ in range(11):
+        obs, _, terminated, truncated, infos = envs.step(envs.action_space.sample())
+        scores.append(infos["anomaly_score"][0])
+        detected.append(bool(infos["anomaly_detected"][0]))
+    assert len(detector.calls) == 12  # one batched call per step, not one per sub-env
+    # frames 0-5, then the autoreset frame 0 and 1-5 again: the jump (frames 2-3) is seen at 3, 4, 5
+    assert detected == [False, False, False, True, True, True] * 2
+    # the same scores as the per-env monitor over the same two episodes
+    per_env = RCNFMonitorWrapper(Jump(jump_at=3, length=5), StepDetector())
+    reference = []
+    for _ in range(2):
+        reference.append(per_env.reset(seed=0)[1]["anomaly_score"])
+        reference += [per_env.step(np.zeros(7))[4]["anomaly_score"] for _ in range(5)]
+    assert scores == reference
