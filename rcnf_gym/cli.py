@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 
 def _rollout(args: argparse.Namespace) -> int:
@@ -84,6 +85,16 @@ def _show_episode(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate(args: argparse.Namespace) -> int:
+    """Score a benchmark file with each detector; print and write Table 1/2, per-episode stats, plots."""
+    from rcnf_gym.eval.evaluate import evaluate
+
+    evaluate(args.benchmark, args.detectors, args.out)
+    print((Path(args.out) / "results.md").read_text())
+    print(f"plots and results.json in {args.out}")
+    return 0
+
+
 def _print_collect_report(report: dict, out) -> None:
     failures = report["failures"]
     print(
@@ -125,6 +136,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
     p.add_argument("--num-points", type=int, default=64)
     p.set_defaults(func=_build_benchmark)
+
+    p = sub.add_parser("evaluate", help=_evaluate.__doc__)
+    p.add_argument("--benchmark", default="data/libero_anomaly10.h5")
+    p.add_argument(
+        "--detectors", nargs="+", required=True, help="run directories (with model.pt) or checkpoint files"
+    )
+    p.add_argument("--out", default="runs/eval")
+    p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("show-episode", help=_show_episode.__doc__)
     p.add_argument("file")

@@ -1,0 +1,65 @@
+"""Scoring a benchmark file with a detector: one score per frame, from the window ending there.
+
+Frames before ``T - 1`` get the window padded with the episode's first frame, exactly as the
+monitor does online (:class:`~rcnf_gym.wrappers.RCNFMonitorWrapper`), so offline and live
+evaluations see the same windows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from rcnf_gym.data.episodes import iter_episodes
+from rcnf_gym.eval.metrics import EpisodeScores
+from rcnf_gym.wrappers.monitor import detector_window, resolve_threshold
+
+
+def padded_windows(frames: np.ndarray, window: int) -> np.ndarray:
+    """All windows of a per-frame array, ``(L, T, ...)``, padded with frame 0 at the start.
+
+    >>> padded_windows(np.arange(4), 3).tolist()
+    [[0, 0, 0], [0, 0, 1], [0, 1, 2], [1, 2, 3]]
+    """
+    idx = np.clip(np.arange(len(frames))[:, None] - np.arange(window - 1, -1, -1)[None, :], 0, None)
+    return frames[idx]
+
+
+def score_episode(detector, episode: dict, window: int, batch_size: int = 256) -> np.ndarray:
+    """Per-frame scores of one episode."""
+    points = padded_windows(np.asarray(episode["points"], np.float32), window)
+    states = padded_windows(np.asarray(episode["robot_state"], np.float32), window)
+    task = episode["attrs"]["task_name"]
+    out = []
+    for start in range(0, len(points), batch_size):
+        stop = start + batch_size
+        batch = {
+            "points": points[start:stop],
+            "robot_state": states[start:stop],
+            "task": [task] * len(points[start:stop]),
+        }
+        out.append(np.asarray(detector.score(batch), dtype=np.float64))
+    return np.concatenate(out)
+
+
+def score_benchmark(
+    detector, path: str | Path, threshold: float | dict | None = None
+) -> Iterator[EpisodeScores]:
+    """Every episode of a benchmark file, scored frame by frame."""
+    window = detector_window(detector)
+    for name, episode in iter_episodes(path):
+        attrs = episode["attrs"]
+        length = len(episode["actions"])
+        labels = episode.get("anomaly_label", np.zeros(length, np.int8)).astype(np.int64)
+        yield EpisodeScores(
+            name=name,
+            task=attrs["task_name"],
+            anomaly=str(attrs.get("anomaly_type", "")),
+            scores=score_episode(detector, episode, window),
+            labels=labels,
+            threshold=resolve_threshold(detector, attrs["task_name"], threshold),
+            t_anomaly=int(attrs.get("t_anomaly", -1)),
+            params=dict(attrs.get("anomaly_params") or {}),
+        )

@@ -1,0 +1,138 @@
+"""Tables (markdown + JSON) and plots of a benchmark evaluation.
+
+Table 1 layout: one row per detector, AUC / AP per anomaly type and averaged. Table 2 (ablations)
+is the same layout over the RC-NF variants. Per-episode statistics at the calibrated threshold go
+in a second table. Plots: score curves with ``t_anomaly`` and the threshold marked, ROC and PR curves.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from rcnf_gym.eval.metrics import EpisodeScores
+
+ANOMALY_TITLES = {
+    "gripper_open": "Gripper Open",
+    "slippage": "Gripper Slippage",
+    "spatial_misalignment": "Spatial Misalignment",
+    "average": "Average",
+}
+
+
+def _kinds(results: Mapping[str, Mapping[str, dict]]) -> list[str]:
+    kinds = sorted({k for summary in results.values() for k in summary if k != "average"})
+    return kinds + ["average"]
+
+
+def auc_ap_table(results: Mapping[str, Mapping[str, dict]], title: str) -> str:
+    """Markdown: detectors x (AUC, AP) per anomaly type and the average."""
+    kinds = _kinds(results)
+    head = "| detector | " + " | ".join(f"{ANOMALY_TITLES.get(k, k)} AUC | AP" for k in kinds) + " |"
+    rule = "|---|" + "---|---|" * len(kinds)
+    rows = [
+        f"| {name} | "
+        + " | ".join(
+            f"{summary[k]['auc']:.4f} | {summary[k]['ap']:.4f}" if k in summary else "- | -" for k in kinds
+        )
+        + " |"
+        for name, summary in results.items()
+    ]
+    return f"**{title}**\n\n" + "\n".join([head, rule, *rows]) + "\n"
+
+
+def episode_table(results: Mapping[str, Mapping[str, dict]]) -> str:
+    """Markdown: per-episode TPR / TNR at the threshold, detection delay, false alarms."""
+    head = "| detector | anomaly | episodes | TPR | TNR | delay (steps) | delay (ms) | false alarms / normal episode |"
+    rows = [head, "|---|---|---|---|---|---|---|---|"]
+    for name, summary in results.items():
+        for kind, row in summary.items():
+            if kind == "average":
+                continue
+            rows.append(
+                f"| {name} | {ANOMALY_TITLES.get(kind, kind)} | {row['episodes']} (+{row['normal_episodes']} normal) | "
+                f"{row['tpr']:.3f} | {row['tnr']:.3f} | {row['delay_steps']:.1f} | {row['delay_ms']:.0f} | "
+                f"{row['false_alarms_per_normal_episode']:.2f} |"
+            )
+    return "\n".join(rows) + "\n"
+
+
+def write_report(
+    results: Mapping[str, Mapping[str, dict]], out_dir: str | Path, ablations: Sequence[str] = ()
+) -> Path:
+    """Write ``results.md`` and ``results.json``; returns the markdown path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    parts = [auc_ap_table(results, "Table 1: frame-level ROC-AUC / AP on LIBERO-Anomaly-10")]
+    if ablations:
+        parts.append(
+            auc_ap_table({k: results[k] for k in ablations if k in results}, "Table 2: RC-NF ablations")
+        )
+    parts.append("**Per episode, at the calibrated threshold**\n\n" + episode_table(results))
+    md = out / "results.md"
+    md.write_text("\n".join(parts))
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    return md
+
+
+def plot_score_curves(episodes: Sequence[EpisodeScores], out: str | Path, title: str, warmup: int) -> Path:
+    """Score over time for a few episodes, ``t_anomaly`` (dashed) and the threshold (dotted) marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kinds = list(dict.fromkeys(e.anomaly or "normal" for e in episodes))
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(9, 2.4 * len(kinds)), sharex=True, squeeze=False)
+    for ax, kind in zip(axes[:, 0], kinds, strict=True):
+        for e in [e for e in episodes if (e.anomaly or "normal") == kind]:
+            (line,) = ax.plot(e.scores, linewidth=1)
+            if e.t_anomaly >= 0:
+                ax.axvline(e.t_anomaly, color=line.get_color(), linestyle="--", linewidth=1)
+            ax.axhline(e.threshold, color="k", linestyle=":", linewidth=1)
+        ax.axvspan(0, warmup, color="0.9")
+        ax.set_ylabel(ANOMALY_TITLES.get(kind, kind), fontsize=8)
+    axes[-1, 0].set_xlabel("frame (dashed: t_anomaly, dotted: threshold, grey: window warm-up)")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_roc_pr(scored: Mapping[str, Sequence[EpisodeScores]], out: str | Path) -> Path:
+    """ROC and PR curves per anomaly type, one line per detector (scikit-learn's curves)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from sklearn.metrics import precision_recall_curve, roc_curve
+
+    kinds = sorted({e.anomaly for eps in scored.values() for e in eps if e.anomaly})
+    fig, axes = plt.subplots(2, len(kinds), figsize=(4 * len(kinds), 7), squeeze=False)
+    for j, kind in enumerate(kinds):
+        for name, eps in scored.items():
+            abnormal = [e for e in eps if e.anomaly == kind]
+            tasks = {e.task for e in abnormal}
+            group = abnormal + [e for e in eps if not e.anomaly and e.task in tasks]
+            s = np.concatenate([e.scores for e in group])
+            y = np.concatenate([e.labels for e in group])
+            fpr, tpr, _ = roc_curve(y, s)
+            prec, rec, _ = precision_recall_curve(y, s)
+            axes[0, j].plot(fpr, tpr, label=name)
+            axes[1, j].plot(rec, prec, label=name)
+        axes[0, j].set_title(ANOMALY_TITLES.get(kind, kind), fontsize=9)
+        axes[0, j].set_xlabel("false positive rate")
+        axes[0, j].set_ylabel("true positive rate")
+        axes[1, j].set_xlabel("recall")
+        axes[1, j].set_ylabel("precision")
+        axes[0, j].legend(fontsize=7)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
