@@ -1,4 +1,4 @@
-"""Gymnasium wrappers: anomaly injection, detector monitoring (and, with a later issue, recovery)."""
+"""Gymnasium wrappers: anomaly injection, detector monitoring, recovery handlers."""
 
 from rcnf_gym.wrappers.anomalies import (
     ANOMALIES,
@@ -10,6 +10,7 @@ from rcnf_gym.wrappers.anomalies import (
 )
 from rcnf_gym.wrappers.anomaly_injection import AnomalyInjectionWrapper
 from rcnf_gym.wrappers.monitor import RCNFMonitorWrapper, VectorRCNFMonitor
+from rcnf_gym.wrappers.recovery import ReplanWrapper, StateRollbackWrapper
 
 __all__ = [
     "ANOMALIES",
@@ -21,4 +22,6 @@ __all__ = [
     "make_anomaly",
     "RCNFMonitorWrapper",
     "VectorRCNFMonitor",
+    "ReplanWrapper",
+    "StateRollbackWrapper",
 ]
