@@ -89,7 +89,7 @@ def test_replan_default_ends_the_episode_with_a_flag_and_the_callback_sees_the_c
     env = ReplanWrapper(RCNFMonitorWrapper(PointRobot(), BeyondLine()))
     obs, info = env.reset(seed=0)
     assert info["replan_requested"] is False
-    for t in range(1, 20):
+    for t in range(1, 20):  # noqa: B007 (t is read after the loop)
         obs, _, terminated, truncated, info = env.step(forward_policy(obs))
         if truncated:
             break
