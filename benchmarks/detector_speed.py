@@ -5,9 +5,10 @@ normalisation and the traced flow) on 1 and on 2 CPU threads, the same for the e
 on 1 thread, scoring throughput at batch 64, parameter count, peak resident memory while scoring,
 and training throughput (forward + backward + Adam step, batch 256) with its peak memory. Each model runs in a fresh process, so that
 peak memory is its own. Latencies are medians over ``--calls`` calls (machine noise hits the tail);
-the goal is <= 5 ms a window at batch 1 on one core.
+the goal is <= 5 ms a window at batch 1 on one core. The load average before and after is printed:
+on a shared machine, also read the median of the quietest tenth of the calls.
 
-    python benchmarks/detector_speed.py [--models full no_robot_state] [--calls 300]
+    python benchmarks/detector_speed.py [--models full no_robot_state] [--calls 500]
 
 Writes benchmarks/results/detector_speed.{json,md}.
 """
@@ -75,6 +76,8 @@ def bench_one(name: str, calls: int) -> dict:
         lat = np.array(_latencies(lambda: det.score(one), calls)) * 1e3
         row[f"b1_ms_{threads}t"] = float(np.median(lat))
         row[f"b1_p90_ms_{threads}t"] = float(np.percentile(lat, 90))
+        # the least disturbed of 10 consecutive rounds: the figure when nothing else shares the cores
+        row[f"b1_best_round_ms_{threads}t"] = float(min(np.median(r) for r in np.array_split(lat, 10)))
         row[f"b64_windows_per_s_{threads}t"] = 64 / float(np.median(_latencies(lambda: det.score(big), 20)))
     torch.set_num_threads(1)
     eager = RCNFDetector(cfg, jit=False)
@@ -103,7 +106,7 @@ def to_markdown(rows: list[dict], meta: dict) -> str:
     lines = [
         f"RC-NF detector speed on {meta['cpu']} ({meta['cores']} cores), torch {meta['torch']}; "
         f"load average {meta['load_before']} before, {meta['load_after']} after. Latency = median of "
-        f"{meta['calls']} calls of `detector.score` at batch 1 (p90 in brackets).",
+        f"{meta['calls']} calls of `detector.score` at batch 1 (p90; median of the quietest tenth of the calls).",
         "",
         "| model | params | b1 ms, 1 thread | b1 ms, 2 threads | b1 ms eager, 1 thread | windows/s b64, 1 thread "
         "| windows/s b64, 2 threads | scoring peak RSS MB (over import) | train windows/s b256, 2 threads "
@@ -112,8 +115,10 @@ def to_markdown(rows: list[dict], meta: dict) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['model']} | {r['parameters']:,} | {r['b1_ms_1t']:.2f} ({r['b1_p90_ms_1t']:.2f}) | "
-            f"{r['b1_ms_2t']:.2f} ({r['b1_p90_ms_2t']:.2f}) | {r['b1_eager_ms_1t']:.2f} | "
+            f"| {r['model']} | {r['parameters']:,} "
+            f"| {r['b1_ms_1t']:.2f} ({r['b1_p90_ms_1t']:.2f}; {r['b1_best_round_ms_1t']:.2f}) "
+            f"| {r['b1_ms_2t']:.2f} ({r['b1_p90_ms_2t']:.2f}; {r['b1_best_round_ms_2t']:.2f}) "
+            f"| {r['b1_eager_ms_1t']:.2f} | "
             f"{r['b64_windows_per_s_1t']:.0f} | {r['b64_windows_per_s_2t']:.0f} | "
             f"{r['scoring_peak_rss_mb']:.0f} ({r['scoring_rss_over_import_mb']:.0f}) | "
             f"{r['train_windows_per_s_2t']:.0f} | {r['training_peak_rss_mb']:.0f} |"
@@ -136,7 +141,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--models", nargs="*", default=ABLATIONS, choices=ABLATIONS)
-    parser.add_argument("--calls", type=int, default=300, help="batch-1 calls per measurement")
+    parser.add_argument("--calls", type=int, default=500, help="batch-1 calls per measurement")
     parser.add_argument("--one", choices=ABLATIONS, help=argparse.SUPPRESS)  # child process mode
     args = parser.parse_args()
     if args.one:
