@@ -95,6 +95,14 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _demo(args: argparse.Namespace) -> int:
+    """The whole pipeline, small: book-task demos, brief RC-NF training, three anomalies, the table."""
+    from rcnf_gym.demo import run_demo
+
+    run_demo(args.out, epochs=args.epochs, workers=args.workers)
+    return 0
+
+
 def _print_collect_report(report: dict, out) -> None:
     failures = report["failures"]
     print(
@@ -144,6 +152,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="runs/eval")
     p.set_defaults(func=_evaluate)
+
+    p = sub.add_parser("demo", help=_demo.__doc__)
+    p.add_argument("--out", default="runs/demo")
+    p.add_argument("--epochs", type=int, default=8)
+    p.add_argument("--workers", type=int, default=2)
+    p.set_defaults(func=_demo)
 
     p = sub.add_parser("show-episode", help=_show_episode.__doc__)
     p.add_argument("file")

@@ -1,0 +1,85 @@
+"""``rcnf-gym demo``: the whole pipeline, small, on the book task, in a few minutes on 2 cores.
+
+1. collect a few expert demonstrations of the book task (train / val / calib1 / calib2 init states);
+2. train RC-NF briefly and calibrate its threshold;
+3. roll the expert out under Gripper Open, Slippage and Spatial Misalignment (plus as many normal
+   episodes) on held-out init states;
+4. evaluate: print the AUC / AP table and save the score-curve plot.
+
+Every step goes through the same code as the full commands (``collect``, ``train``,
+``build-benchmark``, ``evaluate``); only the sizes are small.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob, collect
+from rcnf_gym.envs.tasks import BOOK_TASK_INDEX
+from rcnf_gym.wrappers.anomalies import COMPARTMENTS
+
+DEMO_EPISODES = {"train": 8, "val": 2, "calib1": 3, "calib2": 3}
+
+
+def demo_jobs(episodes: dict[str, int] = DEMO_EPISODES) -> list[EpisodeJob]:
+    """Book-task demonstrations spread over the demo splits."""
+    jobs, k = [], 0
+    for split, n in episodes.items():
+        for i in range(n):
+            seed = SEED_BASE["demo"] + BOOK_TASK_INDEX * 10_000 + k
+            jobs.append(EpisodeJob(BOOK_TASK_INDEX, SPLITS[split][i % len(SPLITS[split])], seed))
+            k += 1
+    return jobs
+
+
+def benchmark_jobs(per_anomaly: int = 2) -> list[EpisodeJob]:
+    """A small LIBERO-Anomaly-10 slice on the book task: each anomaly, each compartment, normals."""
+    variants = [("gripper_open", ())] * per_anomaly + [("slippage", ())] * per_anomaly
+    variants += [("spatial_misalignment", (("compartment", c),)) for c in COMPARTMENTS]
+    variants += [("", ())] * len(variants)
+    test = SPLITS["test"]
+    return [
+        EpisodeJob(
+            BOOK_TASK_INDEX, test[k % len(test)], SEED_BASE["benchmark"] + BOOK_TASK_INDEX * 10_000 + k, a, kw
+        )
+        for k, (a, kw) in enumerate(variants)
+    ]
+
+
+def run_demo(out: str | Path = "runs/demo", epochs: int = 8, workers: int = 2) -> dict:
+    """Run the four steps into ``out``; returns the evaluation results."""
+    from rcnf_gym.cli import main
+    from rcnf_gym.eval.evaluate import evaluate
+
+    out = Path(out)
+    start = time.perf_counter()
+    print("[1/4] collecting book-task demonstrations")
+    collect(demo_jobs(), out / "demos.h5", workers=workers)
+    print(f"[2/4] training RC-NF for {epochs} epochs and calibrating")
+    main(
+        [
+            "train",
+            "--data",
+            str(out / "demos.h5"),
+            "--out",
+            str(out / "rcnf"),
+            "--epochs",
+            str(epochs),
+            "--resume",
+        ]
+    )
+    print("[3/4] rolling out the anomalies on held-out init states")
+    collect(
+        benchmark_jobs(),
+        out / "benchmark.h5",
+        workers=workers,
+        file_attrs={"benchmark": "LIBERO-Anomaly-10 (demo slice)"},
+    )
+    print("[4/4] evaluating")
+    results = evaluate(out / "benchmark.h5", [out / "rcnf"], out / "eval")
+    print((out / "eval" / "results.md").read_text())
+    print(
+        f"score curves: {out / 'eval' / 'score_curves_rcnf.png'}; done in {time.perf_counter() - start:.0f} s"
+    )
+    return results
