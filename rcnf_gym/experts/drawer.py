@@ -10,20 +10,20 @@ upwards first (pulling straight back drags the drawer open again).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from rcnf_gym.experts.base import Expert
-from rcnf_gym.experts.primitives import CLOSE, OPEN, Stage, Target, eef_pose, fixed, top_down_quat
+from rcnf_gym.experts.primitives import CLOSE, OPEN, Stage, eef_pose, fixed, top_down_quat
+from rcnf_gym.experts.stove import Move, UntilStage, anchored
 
 BOWL = "akita_black_bowl_1"
 DRAWER_JOINT = "white_cabinet_1_bottom_level"
 DRAWER = "white_cabinet_1_bottom_drawer"
 REGION = "white_cabinet_1_bottom_region"
+MIDDLE_REGION = "white_cabinet_1_middle_region"
 # The region site rides on the drawer; the drawer's front face and the cabinet's centre line
 # sit at fixed offsets from it (measured on init state 0).
 FRONT_FROM_REGION_Y = -0.0804
@@ -34,10 +34,13 @@ RELEASE_INTO_DRAWER = 0.077  # bowl centre this far behind the drawer front
 # The bowl (5 cm tall, 10.7 cm wide) must pass between the drawer's front wall (top 0.982) and the
 # middle drawer's handle (y >= 0.189, z 1.007..1.024): it goes down at this y, under the handle,
 # before it moves in to its release point.
-ENTRY_Y = 0.137  # bowl centre y of the straight descent (world; the handle is fixed)
+ENTRY_FROM_MIDDLE_REGION_Y = -0.1722  # bowl centre y of the descent, from the middle drawer's region
+ENTRY_FROM_FRONT_MIN = 0.050  # ... but at least this far behind the bottom drawer's front
 ENTRY_BOTTOM_Z = 0.952  # bowl bottom where the descent ends (rim below the handle)
 RELEASE_BOTTOM_Z = 0.938  # bowl bottom at release (drawer floor 0.9258)
 CARRY_Z = 1.10  # grip-site height while carrying the bowl (the bowl bottom clears the drawer front)
+PRE_GRASP = 0.05  # fast descent to this far above the grasp, then slow
+SLOW_LIFT = 0.03  # the first few cm of the lift are slow (a jerk can pull the rim out of the pinch)
 PUSH_TILT = np.pi / 4  # hand tilted about world x, fingertips towards +y
 PUSH_SITE = np.array([-0.03, -0.058, 0.95])  # push start: (cabinet x, drawer front, absolute z) offsets
 PUSH_LEAD = 0.02  # the push target runs this far ahead of the hand
@@ -45,32 +48,6 @@ CLOSED_Q = 0.0005  # stop pushing once the drawer joint is above this (Close nee
 # top_down_quat(yaw) closes the fingers along world yaw + 90 deg (measured: yaw 0 puts the pads at
 # +-y), so fingers along world x is yaw = pi/2 (joint 7 stays well inside its range from its start).
 FINGERS_ALONG_X = np.pi / 2
-
-
-@dataclass
-class UntilStage(Stage):
-    """A stage that ends when ``until(obs, info)`` holds (or after ``max_steps``)."""
-
-    until: Callable[[dict, dict], bool] | None = None
-
-    def done(self, obs: dict, info: dict, elapsed: int) -> bool:
-        if elapsed >= self.max_steps:
-            return True
-        if self.until is None:
-            return super().done(obs, info, elapsed)
-        return bool(self.until(obs, info))
-
-
-def anchored(offset: np.ndarray, quat: np.ndarray) -> Target:
-    """A target fixed where the grip site is when the stage starts, plus ``offset``."""
-    anchor: list[np.ndarray] = []
-
-    def target(obs: dict, info: dict) -> tuple[np.ndarray, np.ndarray]:
-        if not anchor:
-            anchor.append(eef_pose(obs)[0] + offset)
-        return anchor[0], quat
-
-    return target
 
 
 def push_quat(tilt: float = PUSH_TILT) -> np.ndarray:
@@ -82,13 +59,13 @@ class BowlDrawerExpert(Expert):
     """Rim grasp of the bowl, release into the open bottom drawer, tilted-hand push to close it."""
 
     task_indices = (3,)
-    safe_height = 1.15
+    safe_height = 1.10
 
     def sample_params(self, rng: np.random.Generator) -> dict[str, Any]:
         params = super().sample_params(rng)
         params.update(
             {
-                "close_steps": int(rng.integers(10, 15)),
+                "close_steps": int(rng.integers(12, 16)),
                 "release_steps": int(rng.integers(8, 13)),
                 "release_offset": rng.uniform(-0.004, 0.004, 2).round(5).tolist(),
                 "push_x_offset": float(rng.uniform(-0.006, 0.006)),
@@ -110,8 +87,12 @@ class BowlDrawerExpert(Expert):
         speed = p["speed"]
         down = top_down_quat(FINGERS_ALONG_X)
         bowl = np.asarray(info["object_poses"][BOWL][:3])
-        grasp = bowl + RIM_GRASP + np.asarray(p["approach_offset"])
-        above_grasp = np.array([grasp[0], grasp[1], self.safe_height]) + jitter()
+        # the rim wall is ~4 mm thick: keep the approach offset small across it (along x)
+        grasp = bowl + RIM_GRASP + np.asarray(p["approach_offset"]) * np.array([0.4, 1.0, 1.0])
+        pre_grasp = grasp + np.array([0.0, 0.0, PRE_GRASP])
+        above_grasp = np.array([grasp[0], grasp[1], p["carry_z"]]) + jitter()
+        slow_lift = grasp + np.array([0.0, 0.0, SLOW_LIFT])
+        lift = np.array([grasp[0], grasp[1], p["carry_z"]]) + jitter()
 
         region = np.asarray(info["regions"][REGION][:3])
         front = region[1] + FRONT_FROM_REGION_Y
@@ -120,9 +101,11 @@ class BowlDrawerExpert(Expert):
             [cabinet_x + p["release_offset"][0], front + RELEASE_INTO_DRAWER + p["release_offset"][1]]
         )
         release = np.array([bowl_goal[0] + RIM_GRASP[0], bowl_goal[1], RELEASE_BOTTOM_Z + RIM_GRASP[2]])
-        entry = np.array([release[0], ENTRY_Y, ENTRY_BOTTOM_Z + RIM_GRASP[2]])
-        carry = np.array([release[0], ENTRY_Y, p["carry_z"]])
-        lift = np.array([grasp[0], grasp[1], p["carry_z"]]) + jitter()
+        entry_y = max(
+            info["regions"][MIDDLE_REGION][1] + ENTRY_FROM_MIDDLE_REGION_Y, front + ENTRY_FROM_FRONT_MIN
+        )
+        entry = np.array([release[0], entry_y, ENTRY_BOTTOM_Z + RIM_GRASP[2]])
+        carry = np.array([release[0], entry_y, p["carry_z"]])
         after_release = release + np.array([0.0, 0.0, 0.12])
 
         tilt = push_quat(p["push_tilt"])
@@ -140,25 +123,41 @@ class BowlDrawerExpert(Expert):
 
         lift_off_handle = anchored(np.array([0.0, 0.0, 0.03]), tilt)
         back_off = anchored(np.array([0.0, -0.08, 0.10]), tilt)
-
+        slow = 0.5 * speed
         return [
-            Stage("approach", fixed(above_grasp, down), OPEN, tolerance=0.02, max_speed=speed, obj=BOWL),
-            Stage("approach", fixed(grasp, down), OPEN, tolerance=0.004, max_speed=0.5 * speed, obj=BOWL),
-            Stage("grasp", fixed(grasp, down), CLOSE, steps=p["close_steps"], obj=BOWL),
-            Stage("lift", fixed(lift, down), CLOSE, tolerance=0.02, max_speed=speed, obj=BOWL),
-            Stage("transport", fixed(carry, down), CLOSE, tolerance=0.01, max_speed=speed, obj=BOWL),
-            Stage("place", fixed(entry, down), CLOSE, tolerance=0.005, max_speed=0.5 * speed, obj=BOWL),
-            Stage("place", fixed(release, down), CLOSE, tolerance=0.004, max_speed=0.3 * speed, obj=BOWL),
-            Stage("release", fixed(release, down), OPEN, steps=p["release_steps"], obj=BOWL),
-            Stage("retreat", fixed(after_release, down), OPEN, tolerance=0.02, max_speed=speed),
-            Stage("approach", fixed(after_release, tilt), CLOSE, tolerance=0.02, max_speed=speed, obj=DRAWER),
-            Stage("approach", fixed(pre_push, tilt), CLOSE, tolerance=0.01, max_speed=speed, obj=DRAWER),
-            Stage(
-                "approach", fixed(push_start, tilt), CLOSE, tolerance=0.005, max_speed=0.5 * speed, obj=DRAWER
+            Move("approach", fixed(above_grasp, down), OPEN, tolerance=0.02, max_speed=speed, obj=BOWL),
+            Move("approach", fixed(pre_grasp, down), OPEN, tolerance=0.01, max_speed=speed, obj=BOWL),
+            Move(
+                "approach",
+                fixed(grasp, down),
+                OPEN,
+                tolerance=0.004,
+                max_speed=slow,
+                stall_tolerance=0.006,
+                obj=BOWL,
             ),
+            Stage("grasp", fixed(grasp, down), CLOSE, steps=p["close_steps"], obj=BOWL),
+            Move("lift", fixed(slow_lift, down), CLOSE, tolerance=0.008, max_speed=0.4 * speed, obj=BOWL),
+            Move("lift", fixed(lift, down), CLOSE, tolerance=0.02, max_speed=speed, obj=BOWL),
+            Move("transport", fixed(carry, down), CLOSE, tolerance=0.01, max_speed=speed, obj=BOWL),
+            Move("place", fixed(entry, down), CLOSE, tolerance=0.006, max_speed=slow, obj=BOWL),
+            Move(
+                "place",
+                fixed(release, down),
+                CLOSE,
+                tolerance=0.004,
+                max_steps=60,
+                max_speed=0.3 * speed,
+                obj=BOWL,
+            ),
+            Stage("release", fixed(release, down), OPEN, steps=p["release_steps"], obj=BOWL),
+            Move("retreat", fixed(after_release, down), OPEN, tolerance=0.02, max_speed=speed),
+            Move("approach", fixed(after_release, tilt), CLOSE, tolerance=0.02, max_speed=speed, obj=DRAWER),
+            Move("approach", fixed(pre_push, tilt), CLOSE, tolerance=0.01, max_speed=speed, obj=DRAWER),
+            Move("approach", fixed(push_start, tilt), CLOSE, tolerance=0.005, max_speed=slow, obj=DRAWER),
             UntilStage(
                 "push", push_target, CLOSE, max_steps=150, max_speed=push_speed, until=closed, obj=DRAWER
             ),
-            Stage("retreat", lift_off_handle, CLOSE, tolerance=0.006, max_speed=0.3 * speed, obj=DRAWER),
-            Stage("retreat", back_off, CLOSE, tolerance=0.02, max_speed=speed, obj=DRAWER),
+            Move("retreat", lift_off_handle, CLOSE, tolerance=0.006, max_speed=0.3 * speed, obj=DRAWER),
+            Move("retreat", back_off, CLOSE, tolerance=0.02, max_speed=speed, obj=DRAWER),
         ]
