@@ -11,7 +11,7 @@ a test for when it is done. :func:`pose_action` turns a target pose into an acti
 
 >>> import numpy as np
 >>> a = pose_action(np.zeros(3), np.array([0, 0, 0, 1.0]), np.array([0.01, 0, 0]), np.array([0, 0, 0, 1.0]), 1.0)
->>> a.round(2).tolist()
+>>> a.astype(float).round(2).tolist()
 [0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
 """
 

@@ -1,0 +1,29 @@
+"""The examples in the public modules' docstrings run and give what they show (detectors: tests/detectors)."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = [
+    "rcnf_gym.envs.tasks",
+    "rcnf_gym.envs.camera",
+    "rcnf_gym.envs.points",
+    "rcnf_gym.data.episodes",
+    "rcnf_gym.data.collect",
+    "rcnf_gym.data.benchmark",
+    "rcnf_gym.eval.metrics",
+    "rcnf_gym.eval.offline",
+    "rcnf_gym.eval.evaluate",
+    "rcnf_gym.wrappers.anomalies",
+    "rcnf_gym.experts.primitives",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples(name):
+    result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0, f"{name} has no examples"
+    assert result.failed == 0
