@@ -1,0 +1,93 @@
+"""Rollout steps/s of the book task with and without the monitor, per detector, in one run.
+
+    python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/faildetect [--steps 200]
+
+The plain env and each monitored env are stepped with the same actions in alternating blocks, so
+machine noise hits them alike; the overhead is the ratio of seconds per step. The detector's own
+per-window latency (batch 1) is measured beside it. Writes benchmarks/results/monitor_overhead.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rcnf_gym.envs.libero_env import LiberoEnv
+from rcnf_gym.eval.evaluate import checkpoint_path
+from rcnf_gym.wrappers import RCNFMonitorWrapper
+
+OUT = Path(__file__).parent / "results"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--detectors", nargs="+", required=True)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--block", type=int, default=20)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for scoring (default 1)")
+    args = parser.parse_args()
+    import torch
+
+    from rcnf_gym.detectors import load
+
+    torch.set_num_threads(args.threads)
+    base = LiberoEnv(task=5, horizon=None)
+    envs = {"no monitor": base}
+    detectors = {}
+    for path in args.detectors:
+        ckpt = checkpoint_path(path)
+        name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
+        detectors[name] = load(ckpt)
+        envs[name] = RCNFMonitorWrapper(base, detectors[name])
+    actions = np.random.default_rng(0).uniform(-0.3, 0.3, (args.steps, 7)).astype(np.float32)
+    spent = dict.fromkeys(envs, 0.0)
+    for start in range(0, args.steps, args.block):
+        for name, env in envs.items():
+            env.reset(seed=start)
+            t0 = time.perf_counter()
+            for a in actions[start : start + args.block]:
+                env.step(a)
+            spent[name] += time.perf_counter() - t0
+    per_step = {k: v / args.steps for k, v in spent.items()}
+    rows = []
+    for name, det in detectors.items():
+        window = envs[name].window.arrays()
+        batch = {"points": window[0][None], "robot_state": window[1][None], "task": [base.spec_task.name]}
+        det.score(batch)
+        t0 = time.perf_counter()
+        for _ in range(50):
+            det.score(batch)
+        latency = (time.perf_counter() - t0) / 50
+        rows.append(
+            {
+                "detector": name,
+                "steps_per_s": 1 / per_step[name],
+                "plain_steps_per_s": 1 / per_step["no monitor"],
+                "overhead": per_step[name] / per_step["no monitor"] - 1,
+                "window_latency_ms": 1e3 * latency,
+            }
+        )
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "monitor_overhead.json").write_text(json.dumps(rows, indent=2))
+    lines = [
+        "| detector | plain steps/s | monitored steps/s | overhead | score latency (batch 1) |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['detector']} | {r['plain_steps_per_s']:.1f} | {r['steps_per_s']:.1f} | "
+            f"{100 * r['overhead']:+.1f}% | {r['window_latency_ms']:.2f} ms |"
+        )
+    table = "\n".join(lines) + "\n"
+    (OUT / "monitor_overhead.md").write_text(table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
