@@ -125,3 +125,29 @@ def fixed(position, quat) -> Target:
 def hold_here(obs: dict) -> Target:
     """A target at the current grip-site pose."""
     return fixed(*eef_pose(obs))
+
+
+def predict_joint7(
+    q7: float,
+    xy: np.ndarray,
+    hand_yaw: float,
+    new_xy: np.ndarray,
+    new_hand_yaw: float,
+    base_xy: tuple[float, float],
+) -> float:
+    """Joint 7 after moving a top-down hand from ``xy`` to ``new_xy`` and turning it to ``new_hand_yaw``.
+
+    With the hand pointing down, joints 1 and 3 follow the hand's azimuth around the robot base
+    (``base_xy``: (-0.51, 0) in the living-room scenes, (-0.75, 0) in the study) and joint 7 takes
+    up the rest: it moves by (change of azimuth) - (change of hand yaw). Measured on the basket
+    tasks to within about 0.05 rad over a 0.74 rad azimuth change and a 1.3 rad turn.
+
+    >>> round(predict_joint7(0.8, np.array([0.1, -0.2]), 0.0, np.array([0.1, 0.2]), 0.5, (-0.5, 0.0)), 3)
+    0.944
+    """
+
+    def azimuth(p: np.ndarray) -> float:
+        return float(np.arctan2(p[1] - base_xy[1], p[0] - base_xy[0]))
+
+    turn = float(np.angle(np.exp(1j * (azimuth(new_xy) - azimuth(xy)))))
+    return q7 + turn - (new_hand_yaw - hand_yaw)
