@@ -29,6 +29,9 @@ FORMAT_VERSION = 1
 REQUIRED_KEYS = ("kind", "format_version", "config", "state_dict")
 
 _REGISTRY: dict[str, str] = {"rcnf": "rcnf_gym.detectors.rcnf.detector:RCNFDetector"}
+_REGISTRY["faildetect"] = "rcnf_gym.detectors.faildetect.detector:FailDetectDetector"
+_REGISTRY["mahalanobis"] = "rcnf_gym.detectors.baselines:MahalanobisDetector"
+_REGISTRY["knn"] = "rcnf_gym.detectors.baselines:KNNDetector"
 
 
 class CheckpointError(ValueError):
