@@ -1,14 +1,15 @@
 """Speed and memory of the RC-NF detector, the default model and each Table 2 ablation, on the CPU.
 
-For each model: per-window latency of ``detector.score`` at batch 1 (the monitor's case: input checks,
-normalisation and the traced flow) on 1 and on 2 CPU threads, the same for the eager (untraced) flow
-on 1 thread, scoring throughput at batch 64, parameter count, peak resident memory while scoring,
-and training throughput (forward + backward + Adam step, batch 256) with its peak memory. Each model runs in a fresh process, so that
-peak memory is its own. Latencies are medians over ``--calls`` calls (machine noise hits the tail);
-the goal is <= 5 ms a window at batch 1 on one core. The load average before and after is printed:
-on a shared machine, also read the median of the quietest tenth of the calls.
+For each model: the latency of ``detector.score`` at batch 1 (the monitor's case: input checks,
+normalisation, the traced flow) on 1 and on 2 CPU threads, as wall-clock medians over ``--calls``
+calls, with the 90th percentile and the median of the quietest tenth of the calls; its CPU time on
+1 thread (what a call costs with a core to itself: on a shared machine the wall clock also counts
+waiting for one), and the same CPU time for the eager (untraced) flow; scoring throughput at batch
+64; parameter count and peak resident memory while scoring; training throughput (forward, backward
+and Adam step at batch 256, 2 threads) and its peak memory. Each model runs in a fresh process, so
+that peak memory is its own. The goal is <= 5 ms a window at batch 1 on one core.
 
-    python benchmarks/detector_speed.py [--models full no_robot_state] [--calls 500]
+    python benchmarks/detector_speed.py [--models full no_robot_state] [--calls 300]
 
 Writes benchmarks/results/detector_speed.{json,md}.
 """
@@ -32,14 +33,14 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def _latencies(fn, calls: int, warmup: int = 20) -> list[float]:
+def _latencies(fn, calls: int, warmup: int = 20, clock=time.perf_counter) -> list[float]:
     for _ in range(min(warmup, calls)):
         fn()
     out = []
     for _ in range(calls):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append(clock() - t0)
     return out
 
 
@@ -80,9 +81,13 @@ def bench_one(name: str, calls: int) -> dict:
         row[f"b1_best_round_ms_{threads}t"] = float(min(np.median(r) for r in np.array_split(lat, 10)))
         row[f"b64_windows_per_s_{threads}t"] = 64 / float(np.median(_latencies(lambda: det.score(big), 20)))
     torch.set_num_threads(1)
+    # CPU time of the calling thread: with 1 intra-op thread all the work runs on it
+    cpu = np.array(_latencies(lambda: det.score(one), calls, clock=time.thread_time)) * 1e3
+    row["b1_cpu_ms_1t"] = float(np.median(cpu))
     eager = RCNFDetector(cfg, jit=False)
     eager.model, eager.vocab, eager.norm = model, det.vocab, det.norm
-    row["b1_eager_ms_1t"] = float(np.median(_latencies(lambda: eager.score(one), calls))) * 1e3
+    eager_cpu = np.array(_latencies(lambda: eager.score(one), calls, clock=time.thread_time)) * 1e3
+    row["b1_eager_cpu_ms_1t"] = float(np.median(eager_cpu))
     row["scoring_peak_rss_mb"] = _rss_mb()
     row["scoring_rss_over_import_mb"] = _rss_mb() - base_rss
 
@@ -108,17 +113,19 @@ def to_markdown(rows: list[dict], meta: dict) -> str:
         f"load average {meta['load_before']} before, {meta['load_after']} after. Latency = median of "
         f"{meta['calls']} calls of `detector.score` at batch 1 (p90; median of the quietest tenth of the calls).",
         "",
-        "| model | params | b1 ms, 1 thread | b1 ms, 2 threads | b1 ms eager, 1 thread | windows/s b64, 1 thread "
+        "| model | params | b1 ms, 1 thread | b1 CPU ms, 1 thread | b1 ms, 2 threads | b1 CPU ms eager, 1 thread "
+        "| windows/s b64, 1 thread "
         "| windows/s b64, 2 threads | scoring peak RSS MB (over import) | train windows/s b256, 2 threads "
         "| training peak RSS MB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['model']} | {r['parameters']:,} "
             f"| {r['b1_ms_1t']:.2f} ({r['b1_p90_ms_1t']:.2f}; {r['b1_best_round_ms_1t']:.2f}) "
+            f"| {r['b1_cpu_ms_1t']:.2f} "
             f"| {r['b1_ms_2t']:.2f} ({r['b1_p90_ms_2t']:.2f}; {r['b1_best_round_ms_2t']:.2f}) "
-            f"| {r['b1_eager_ms_1t']:.2f} | "
+            f"| {r['b1_eager_cpu_ms_1t']:.2f} | "
             f"{r['b64_windows_per_s_1t']:.0f} | {r['b64_windows_per_s_2t']:.0f} | "
             f"{r['scoring_peak_rss_mb']:.0f} ({r['scoring_rss_over_import_mb']:.0f}) | "
             f"{r['train_windows_per_s_2t']:.0f} | {r['training_peak_rss_mb']:.0f} |"
@@ -141,7 +148,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--models", nargs="*", default=ABLATIONS, choices=ABLATIONS)
-    parser.add_argument("--calls", type=int, default=500, help="batch-1 calls per measurement")
+    parser.add_argument("--calls", type=int, default=300, help="batch-1 calls per measurement")
     parser.add_argument("--one", choices=ABLATIONS, help=argparse.SUPPRESS)  # child process mode
     args = parser.parse_args()
     if args.one:
