@@ -172,6 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_train_parser(sub)
     add_calibrate_parser(sub)
+    from rcnf_gym.detectors.baseline_cli import add_train_baseline_parser
+
+    add_train_baseline_parser(sub)
     return parser
 
 
