@@ -45,8 +45,9 @@ PUSH_TILT = np.pi / 4  # hand tilted about world x, fingertips towards +y
 PUSH_SITE = np.array([-0.03, -0.058, 0.95])  # push start: (cabinet x, drawer front, absolute z) offsets
 PUSH_LEAD = 0.02  # the push target runs this far ahead of the hand
 CLOSED_Q = 0.0005  # stop pushing once the drawer joint is above this (Close needs q > 0)
-# top_down_quat(yaw) closes the fingers along world yaw + 90 deg (measured: yaw 0 puts the pads at
-# +-y), so fingers along world x is yaw = pi/2 (joint 7 stays well inside its range from its start).
+# top_down_quat(yaw) closes the fingers along world yaw + 90 deg (the robot state's eef quaternion
+# is the hand body's, 90 deg from the grip site's), so fingers along world x is yaw = pi/2 (joint
+# 7 stays well inside its range from where it starts).
 FINGERS_ALONG_X = np.pi / 2
 
 
@@ -124,7 +125,7 @@ class BowlDrawerExpert(Expert):
         lift_off_handle = anchored(np.array([0.0, 0.0, 0.03]), tilt)
         back_off = anchored(np.array([0.0, -0.08, 0.10]), tilt)
         slow = 0.5 * speed
-        return [
+        bowl_stages = [
             Move("approach", fixed(above_grasp, down), OPEN, tolerance=0.02, max_speed=speed, obj=BOWL),
             Move("approach", fixed(pre_grasp, down), OPEN, tolerance=0.01, max_speed=speed, obj=BOWL),
             Move(
@@ -152,6 +153,8 @@ class BowlDrawerExpert(Expert):
             ),
             Stage("release", fixed(release, down), OPEN, steps=p["release_steps"], obj=BOWL),
             Move("retreat", fixed(after_release, down), OPEN, tolerance=0.02, max_speed=speed),
+        ]
+        drawer_stages = [
             Move("approach", fixed(after_release, tilt), CLOSE, tolerance=0.02, max_speed=speed, obj=DRAWER),
             Move("approach", fixed(pre_push, tilt), CLOSE, tolerance=0.01, max_speed=speed, obj=DRAWER),
             Move("approach", fixed(push_start, tilt), CLOSE, tolerance=0.005, max_speed=slow, obj=DRAWER),
@@ -161,3 +164,15 @@ class BowlDrawerExpert(Expert):
             Move("retreat", lift_off_handle, CLOSE, tolerance=0.006, max_speed=0.3 * speed, obj=DRAWER),
             Move("retreat", back_off, CLOSE, tolerance=0.02, max_speed=speed, obj=DRAWER),
         ]
+        # a restart may find part of the job done
+        bowl_in = in_region(info, BOWL, REGION)
+        if bowl_in and info["articulations"][DRAWER_JOINT] > 0.0:
+            return []
+        return drawer_stages if bowl_in else bowl_stages + drawer_stages
+
+
+def in_region(info: dict, obj: str, region: str) -> bool:
+    """LIBERO's ``In(obj, region)``: the object's origin inside the region box (bottom lowered 1 cm)."""
+    box = np.asarray(info["regions"][region])
+    d = np.asarray(info["object_poses"][obj][:3]) - box[:3]
+    return bool(np.all(np.abs(d[:2]) < box[3:5]) and -box[5] - 0.01 < d[2] < box[5])

@@ -27,8 +27,9 @@ STOVE = "flat_stove_1"
 KNOB_JOINT = "flat_stove_1_button"
 COOK_REGION = "flat_stove_1_cook_region"
 
-# top_down_quat(yaw) closes the fingers along world yaw + 90 deg (measured: yaw 0 puts the pads
-# at +-y), so the fingers point along a world direction ``d`` for yaw = angle(d) - 90 deg.
+# The eef quaternion in the robot state is the ``robot0_right_hand`` body's, turned 90 deg about
+# its z from ``gripper0_grip_site``: top_down_quat(yaw) closes the fingers along world yaw + 90 deg
+# (yaw 0 puts the pads at +-y), so fingers along a world direction d need yaw = angle(d) - 90 deg.
 FINGER_YAW_OFFSET = np.pi / 2
 JOINT7_LIMIT = 2.897
 
@@ -36,6 +37,7 @@ JOINT7_LIMIT = 2.897
 KNOB_GRIP_FROM_HINGE = np.array([-0.0173, 0.0014])
 KNOB_SITE_Z = 0.94
 KNOB_TURN = 0.9  # rad of wrist yaw (TurnOn needs q >= 0.5; the knob keeps ~0.9 after release)
+KNOB_ON = 0.5
 
 # moka pot: handle grasp relative to the pot origin, in the pot's body frame
 HANDLE_GRASP = np.array([0.0, 0.08, 0.042])
@@ -115,7 +117,7 @@ def anchored(offset: np.ndarray, quat: np.ndarray | None = None) -> Target:
 
 
 def eef_yaw(obs: dict) -> float:
-    """World yaw of the grip site's x axis (the ``yaw`` argument of ``top_down_quat``)."""
+    """World yaw of the eef frame's x axis (the ``yaw`` argument of ``top_down_quat``)."""
     _, quat = eef_pose(obs)
     x_axis = Rotation.from_quat(quat).as_matrix()[:, 0]
     return float(np.arctan2(x_axis[1], x_axis[0]))
@@ -249,18 +251,31 @@ class StoveMokaExpert(_MokaMixin):
     def plan(self, obs: dict, info: dict) -> list[Stage]:
         p = self.params
         rng = np.random.default_rng(None if self.seed is None else self.seed + 1)
+        cook = np.asarray(info["regions"][COOK_REGION][:2]) + np.asarray(p["place_offset"])
+        wrist = (eef_yaw(obs), float(np.asarray(obs["robot_state"])[6]))
+        stages: list[Stage] = []
+        if info["articulations"][KNOB_JOINT] < KNOB_ON:  # (a restart may find it on already)
+            stages, wrist = self._knob_stages(obs, info, rng, wrist)
+        if not pot_on_stove(info, "moka_pot_1"):
+            stages += self.pot_stages(obs, info, "moka_pot_1", cook, rng, p["lift_height"], wrist)[0]
+        return stages
+
+    def _knob_stages(
+        self, obs: dict, info: dict, rng: np.random.Generator, wrist: tuple[float, float]
+    ) -> tuple[list[Stage], tuple[float, float]]:
+        """Approach the knob's grip, grasp it, turn it along its arc, let go and rise; and the wrist after."""
+        p = self.params
         speed = p["speed"]
-        stove = np.asarray(info["object_poses"][STOVE], dtype=np.float64)
-        hinge = stove[:2]
+        hinge = np.asarray(info["object_poses"][STOVE][:2], dtype=np.float64)
         q0 = float(info["articulations"][KNOB_JOINT])
         grip_xy = hinge + _rot2(q0) @ (KNOB_GRIP_FROM_HINGE + np.array([p["knob_grip_offset"], 0.0]))
         # the grip bar runs along world x at q = 0: fingers across it, along world y
-        yaw0, j7 = fingers_along(np.pi / 2 + q0, eef_yaw(obs), float(np.asarray(obs["robot_state"])[6]))
+        yaw0, j7 = fingers_along(np.pi / 2 + q0, *wrist)
         knob_quat = top_down_quat(yaw0)
         grip = np.array([grip_xy[0], grip_xy[1], KNOB_SITE_Z])
         above_knob = np.array([grip[0], grip[1], TRAVEL_Z]) + self._noise(rng)
         pre_knob = grip + np.array([0.0, 0.0, PRE_GRASP])
-        turn, turn_steps = p["knob_turn"], p["turn_steps"]
+        turn, turn_steps = float(np.clip(p["knob_turn"] - max(q0, 0.0), 0.6, 1.0)), p["turn_steps"]
 
         def arc(obs: dict, info: dict, step: int) -> tuple[np.ndarray, np.ndarray]:
             angle = turn * min(1.0, step / turn_steps)
@@ -268,7 +283,7 @@ class StoveMokaExpert(_MokaMixin):
             quat = (Rotation.from_euler("z", angle) * Rotation.from_quat(knob_quat)).as_quat()
             return np.array([xy[0], xy[1], KNOB_SITE_Z]), quat
 
-        stages: list[Stage] = [
+        stages = [
             Move("approach", fixed(above_knob, knob_quat), OPEN, tolerance=0.02, max_speed=speed, obj=STOVE),
             Move("approach", fixed(pre_knob, knob_quat), OPEN, tolerance=0.01, max_speed=speed, obj=STOVE),
             Move(
@@ -285,10 +300,7 @@ class StoveMokaExpert(_MokaMixin):
             Stage("release", anchored(np.zeros(3)), OPEN, steps=p["release_steps"], obj=STOVE),
             Move("retreat", anchored(np.array([0.0, 0.0, 0.06])), OPEN, tolerance=0.02, max_speed=speed),
         ]
-        cook = np.asarray(info["regions"][COOK_REGION][:2]) + np.asarray(p["place_offset"])
-        wrist = (yaw0 + turn, j7 - turn)
-        pot_stages, _ = self.pot_stages(obs, info, "moka_pot_1", cook, rng, p["lift_height"], wrist)
-        return stages + pot_stages
+        return stages, (yaw0 + turn, j7 - turn)
 
 
 class TwoMokaPotsExpert(_MokaMixin):
@@ -308,10 +320,21 @@ class TwoMokaPotsExpert(_MokaMixin):
         cook = np.asarray(info["regions"][COOK_REGION][:2]) + np.asarray(p["place_offset"])
         wrist = (eef_yaw(obs), float(np.asarray(obs["robot_state"])[6]))
         side = np.array([self.SIDE_OFFSET, 0.0])
-        first, wrist = self.pot_stages(obs, info, "moka_pot_2", cook + side, rng, p["lift_height"], wrist)
+        first: list[Stage] = []
+        if not pot_on_stove(info, "moka_pot_2"):
+            first, wrist = self.pot_stages(obs, info, "moka_pot_2", cook + side, rng, p["lift_height"], wrist)
+        if pot_on_stove(info, "moka_pot_1"):  # (a restart)
+            return first
         # the second pot is carried high over the first (lid tops at 1.05)
         second, _ = self.pot_stages(obs, info, "moka_pot_1", cook - side, rng, p["high_lift_height"], wrist)
         return first + second
+
+
+def pot_on_stove(info: dict, pot: str) -> bool:
+    """LIBERO's ``On(pot, cook region)`` geometry: origin over the region, resting height above it."""
+    centre, half = np.asarray(info["regions"][COOK_REGION][:3]), np.asarray(info["regions"][COOK_REGION][3:])
+    d = np.asarray(info["object_poses"][pot][:3]) - centre
+    return bool(np.all(np.abs(d[:2]) < half[:2]) and half[2] - 0.005 < d[2] < half[2] + 0.10)
 
 
 def _rot2(angle: float) -> np.ndarray:
