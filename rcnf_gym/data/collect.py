@@ -189,13 +189,18 @@ def collect_one(job: EpisodeJob, parts_dir: str, env_kwargs: dict) -> dict[str, 
     from rcnf_gym.experts import make_expert
 
     env = _worker_env(job.task_index, env_kwargs)
+    if job.anomaly:
+        from rcnf_gym.wrappers.anomaly_injection import AnomalyInjectionWrapper
+
+        env = AnomalyInjectionWrapper(env, job.anomaly, **dict(job.anomaly_kwargs))
     try:
         episode = run_expert_episode(env, make_expert(job.task_index), job)
-        success, reason, length = (
-            episode["attrs"]["success"],
-            episode["attrs"]["reason"],
-            len(episode["actions"]),
-        )
+        length = len(episode["actions"])
+        if job.anomaly:  # anomalous episodes are kept whatever the outcome, if the anomaly happened
+            success = episode["attrs"]["t_anomaly"] >= 0
+            reason = "" if success else "the anomaly never triggered"
+        else:
+            success, reason = episode["attrs"]["success"], episode["attrs"]["reason"]
     except Exception as err:  # a broken episode is reported, never kept
         episode, success, reason, length = None, False, f"{type(err).__name__}: {err}", 0
     parts = Path(parts_dir)

@@ -57,7 +57,7 @@ def evaluate(
         ]
         if picks:
             plot_score_curves(picks, out / f"score_curves_{name}.png", f"{name}: book task", warmup)
-    if scored:
+    if any(e.anomaly for eps in scored.values() for e in eps):
         plot_roc_pr(scored, out / "roc_pr.png")
     write_report(results, out, ablations=ablations if len(ablations) > 1 else ())
     return results
