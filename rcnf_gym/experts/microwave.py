@@ -25,6 +25,7 @@ from rcnf_gym.experts.mugs import (
     at,
     finger_quat,
     handle_grasp,
+    in_region,
     origin_to,
     pose_of,
     still,
@@ -46,6 +47,7 @@ MUG_HANDLE_Z = 0.055  # grip site above the mug's origin (handle grasp)
 CLOSED_Q = -0.003  # stop pushing once the door is past this (LIBERO's Close needs q > -0.005)
 PUSH_HEIGHT = 0.99  # grip-site height while pushing the door
 OVER_DOOR = 1.15  # grip-site height that clears the door's top (fingers reach 1 cm below the site)
+APPROACH_HEIGHT = 1.17  # over the mug: the open fingers pass 5 cm above the door top on the way
 
 
 def microwave_yaw(info: dict) -> float:
@@ -170,7 +172,14 @@ class MicrowaveExpert(Expert):
         return params
 
     def plan(self, obs: dict, info: dict) -> list[Stage]:
-        return self.mug_stages(obs, info) + self.door_stages(info)
+        """Mug, then door; a restart skips the mug if it already rests inside, the door if it is shut."""
+        stages: list[Stage] = []
+        box = np.asarray(info["regions"][REGION], dtype=np.float64)
+        if not in_region(info, MUG, REGION, box[2] - box[5] + 0.03):
+            stages += self.mug_stages(obs, info)
+        if door_angle(info) <= CLOSED_Q:
+            stages += self.door_stages(info)
+        return stages
 
     def mug_stages(self, obs: dict, info: dict) -> list[Stage]:
         p = self.params
@@ -187,7 +196,7 @@ class MicrowaveExpert(Expert):
         front = float(hinge_xy(info)[1])
         release = np.array(
             [
-                region[0] - 0.03 + shift[0],
+                region[0] - 0.02 + shift[0],
                 front - HAND_FRONT - held[1] + shift[1],
                 region[2] - region[5] + 0.012,
             ]
@@ -195,7 +204,7 @@ class MicrowaveExpert(Expert):
         entry = release + np.array([0.0, -0.12, 0.012])
         offset = HeldOffset(MUG)
         jitter = np.array([*self.rng.uniform(-noise, noise, 2), 0.0])
-        above = np.array([grasp[0], grasp[1], 1.10]) + jitter
+        above = np.array([grasp[0], grasp[1], APPROACH_HEIGHT]) + jitter
         lifted = np.array([grasp[0], grasp[1], entry[2] + held[2] + 0.01])
         path = np.linspace(lifted[:2], (entry + held)[:2], 12)
         low = door_gap(info, path, finger_yaw) > 0.02

@@ -284,6 +284,20 @@ def on_top_of(support: str, height: float, shift: np.ndarray) -> Callable[[dict,
     return goal
 
 
+def resting_on(info: dict, obj: str, support: str) -> bool:
+    """The object's origin within 2 cm of the support's in xy and at most 2 cm above it (LIBERO's On allows 3)."""
+    pos, _ = pose_of(info, obj)
+    base, _ = pose_of(info, support)
+    return bool(np.linalg.norm(pos[:2] - base[:2]) < 0.02 and -0.01 < pos[2] - base[2] < 0.02)
+
+
+def in_region(info: dict, obj: str, region: str, max_height: float) -> bool:
+    """The object's origin inside a region box (centre, half-extent from ``info``) and below ``max_height``."""
+    pos, _ = pose_of(info, obj)
+    box = np.asarray(info["regions"][region], dtype=np.float64)
+    return bool(np.all(np.abs(pos[:2] - box[:2]) < box[3:5]) and pos[2] < max_height)
+
+
 def mug_params(rng: np.random.Generator) -> dict[str, Any]:
     """Mug-placement variation: carry height, release height and a small shift on the plate."""
     return {
@@ -317,19 +331,24 @@ class TwoMugsPlatesExpert(Expert):
     task_indices = (4,)
     safe_height = 0.68
     grasp_mode = "auto"  # "handle" / "rim" force one grasp (for tests and measurements)
+    pairs = (("porcelain_mug_1", "plate_1"), ("white_yellow_mug_1", "plate_2"))
 
     def sample_params(self, rng: np.random.Generator) -> dict[str, Any]:
         return {**super().sample_params(rng), **mug_params(rng)}
 
     def plan(self, obs: dict, info: dict) -> list[Stage]:
-        mode = self.grasp_mode
-        first = mug_to_plate(self, info, "porcelain_mug_1", "plate_1", 0.62, mode)
-        second = mug_to_plate(self, info, "white_yellow_mug_1", "plate_2", self.safe_height, mode)
-        return first + second
+        """Both mugs, skipping one already resting on its plate (after a restart)."""
+        stages: list[Stage] = []
+        todo = [(m, plate) for m, plate in self.pairs if not resting_on(info, m, plate)]
+        for k, (mug, plate) in enumerate(todo):
+            retreat = self.safe_height if k == len(todo) - 1 else 0.62
+            stages += mug_to_plate(self, info, mug, plate, retreat, self.grasp_mode)
+        return stages
 
 
 # --------------------------------------------------------------------------- task 6
 PUDDING = "chocolate_pudding_1"
+PUDDING_REGION = "living_room_table_plate_right_region"
 PUDDING_GOAL_XY = (0.15, 0.125)  # inside the right-of-plate region (0.15, 0.10) +- 0.05, clear of the plate
 
 
@@ -350,9 +369,21 @@ class MugPuddingExpert(Expert):
         params = {**super().sample_params(rng), **mug_params(rng)}
         params["pudding_shift"] = rng.uniform(-0.008, 0.008, 2).round(5).tolist()
         params["pudding_grasp_shift"] = float(rng.uniform(-0.01, 0.01))
+        params["pudding_carry_height"] = float(rng.uniform(0.49, 0.52))  # its origin; the table is at 0.437
         return params
 
     def plan(self, obs: dict, info: dict) -> list[Stage]:
+        """Pudding, then mug; a restart skips what already rests where it should."""
+        stages: list[Stage] = []
+        if not in_region(info, PUDDING, PUDDING_REGION, 0.47):
+            stages += self.pudding_stages(info)
+        if not resting_on(info, "porcelain_mug_1", "plate_1"):
+            stages += mug_to_plate(
+                self, info, "porcelain_mug_1", "plate_1", self.safe_height, self.grasp_mode
+            )
+        return stages
+
+    def pudding_stages(self, info: dict) -> list[Stage]:
         p = self.params
         origin, quat = pose_of(info, PUDDING)
         long_axis = Rotation.from_quat(quat).apply([1.0, 0.0, 0.0])
@@ -362,15 +393,6 @@ class MugPuddingExpert(Expert):
         grasp = grasp + np.asarray(p["approach_offset"], dtype=np.float64) * np.array([1.0, 1.0, 0.25])
         shift = np.asarray(p["pudding_shift"], dtype=np.float64)
         goal = np.array([PUDDING_GOAL_XY[0] + shift[0], PUDDING_GOAL_XY[1] + shift[1], origin[2] + 0.01])
-        carry = Carry(lambda obs, info: goal, float(p["carry_height"]) - 0.06)
-        pudding = pick_and_place(
-            self,
-            PUDDING,
-            grasp,
-            finger_quat(long_yaw + np.pi / 2),
-            carry,
-            p["carry_height"],
-            lift_height=0.08,
-        )
-        mug = mug_to_plate(self, info, "porcelain_mug_1", "plate_1", self.safe_height)
-        return pudding + mug
+        carry = Carry(lambda obs, info: goal, float(p["pudding_carry_height"]))
+        quat = finger_quat(long_yaw + np.pi / 2)
+        return pick_and_place(self, PUDDING, grasp, quat, carry, 0.60, lift_height=0.07)

@@ -1,0 +1,152 @@
+"""The mug experts: task 4 (two mugs onto two plates) and task 6 (pudding beside the plate, mug on it)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rcnf_gym.experts import make_expert
+
+MAX_STEPS, IDLE_STEPS = 520, 10
+MUG_TASKS = (4, 6)
+EXPECTED_PHASES = [
+    "approach", "grasp", "lift", "transport", "place", "release", "retreat",
+] * 2  # fmt: skip
+GRASPED = {4: ["porcelain_mug_1", "white_yellow_mug_1"], 6: ["chocolate_pudding_1", "porcelain_mug_1"]}
+
+
+@pytest.fixture(scope="module", params=MUG_TASKS)
+def task_env(request):
+    """One scene at a time (each costs ~2 GB): pytest finishes one task's tests before the next."""
+    from rcnf_gym.envs.libero_env import LiberoEnv
+
+    env = LiberoEnv(task=request.param, terminate_on_success=False)
+    yield request.param, env
+    env.close()
+
+
+def run_episode(env, task: int, init_state: int, seed: int, max_steps: int = MAX_STEPS) -> dict:
+    """Roll the expert out; success is LIBERO's predicate ``IDLE_STEPS`` steps after the expert is done."""
+    expert = make_expert(task, seed=seed)
+    obs, info = env.reset(seed=seed, options={"init_state_id": init_state})
+    actions, phases, objects, done_at = [], [], [], None
+    for step in range(max_steps):
+        action = expert(obs, info)
+        actions.append(np.asarray(action).copy())
+        phases.append(expert.phase)
+        objects.append((expert.phase, expert.current_object))
+        obs, _, _, _, info = env.step(action)
+        if expert.done and done_at is None:
+            done_at = step + 1
+        if done_at is not None and step + 1 >= done_at + IDLE_STEPS:
+            break
+    success = bool(info["is_success"]) and done_at is not None
+    return {
+        "success": success,
+        "length": done_at,
+        "actions": np.array(actions),
+        "phases": phases,
+        "objects": objects,
+    }
+
+
+def compress(labels: list[str]) -> list[str]:
+    return [p for k, p in enumerate(labels) if k == 0 or labels[k - 1] != p]
+
+
+def test_solves_the_task_from_init_state_0(task_env):
+    task, env = task_env
+    result = run_episode(env, task, init_state=0, seed=0)
+    assert result["success"], f"task {task}: LIBERO's predicate false after release and retreat"
+    assert result["length"] < MAX_STEPS - IDLE_STEPS
+    assert compress(result["phases"]) == [*EXPECTED_PHASES, "done"]
+    grasped = [obj for phase, obj in compress_pairs(result["objects"]) if phase == "grasp"]
+    assert grasped == GRASPED[task]
+
+
+def compress_pairs(pairs: list[tuple[str, str | None]]) -> list[tuple[str, str | None]]:
+    return [p for k, p in enumerate(pairs) if k == 0 or pairs[k - 1] != p]
+
+
+def test_same_seed_same_actions(task_env):
+    task, env = task_env
+    first = run_episode(env, task, init_state=1, seed=7, max_steps=90)["actions"]
+    second = run_episode(env, task, init_state=1, seed=7, max_steps=90)["actions"]
+    other = run_episode(env, task, init_state=1, seed=8, max_steps=90)["actions"]
+    np.testing.assert_array_equal(first, second)
+    assert first.shape != other.shape or not np.array_equal(first, other)
+
+
+def test_resting_checks():
+    from rcnf_gym.experts.mugs import in_region, resting_on
+
+    info = {
+        "object_poses": {
+            "mug": np.array([0.01, 0.30, 0.443, 0, 0, 0, 1.0]),
+            "plate": np.array([0.0, 0.31, 0.439, 0, 0, 0, 1.0]),
+        },
+        "regions": {"zone": np.array([0.0, 0.3, 0.41, 0.05, 0.05, 0.007])},
+    }
+    assert resting_on(info, "mug", "plate") and in_region(info, "mug", "zone", 0.47)
+    info["object_poses"]["mug"] = np.array([0.01, 0.30, 0.52, 0, 0, 0, 1.0])  # still held above it
+    assert not resting_on(info, "mug", "plate") and not in_region(info, "mug", "zone", 0.47)
+
+
+def test_rim_grasp_where_the_handle_grasp_would_hit_the_red_mug():
+    """Task 4 init state 6: the yellow mug's handle points at the red mug; the expert grasps the rim."""
+    from rcnf_gym.experts.mugs import MUGS, cup_axis, mug_grasp
+
+    info = {
+        "object_poses": {
+            "white_yellow_mug_1": np.array([-0.072, 0.088, 0.437, 0, 0, -0.7071068, 0.7071068]),
+            "red_coffee_mug_1": np.array([-0.178, 0.005, 0.439, 0, 0, -0.7071068, 0.7071068]),
+        }
+    }
+    site, _, kind = mug_grasp(info, "white_yellow_mug_1")
+    assert kind == "rim"
+    radius = np.linalg.norm(site[:2] - cup_axis(info, "white_yellow_mug_1")[:2])
+    assert radius == pytest.approx(MUGS["white_yellow_mug_1"].rim_radius)
+    info["object_poses"]["red_coffee_mug_1"] = np.array([-0.40, 0.005, 0.439, 0, 0, -0.7071068, 0.7071068])
+    site, finger_yaw, kind = mug_grasp(info, "white_yellow_mug_1")
+    assert kind == "handle"
+    # handle along world -y (body +x at yaw -90 deg): bar 6.4 cm out, fingers across it (along x)
+    np.testing.assert_allclose(site[:2], [-0.072, 0.088 - 0.064], atol=1e-6)
+    assert abs(np.sin(finger_yaw)) < 1e-6
+
+
+def test_restart_skips_the_object_already_in_place(task_env):
+    """Restarted once the first object is placed, the expert re-plans only the second one, and succeeds."""
+    task, env = task_env
+    expert = make_expert(task, seed=3)
+    obs, info = env.reset(seed=3, options={"init_state_id": 3})
+    first, second = GRASPED[task]
+    restarted, grasped_after, idle = False, [], 0
+    for _ in range(MAX_STEPS):
+        if not restarted and expert.current_object == second:
+            expert.restart(obs, info)
+            restarted = True
+        action = expert(obs, info)
+        if restarted and expert.phase == "grasp" and expert.current_object not in grasped_after:
+            grasped_after.append(expert.current_object)
+        obs, _, _, _, info = env.step(action)
+        idle += expert.done
+        if idle > IDLE_STEPS:
+            break
+    assert restarted and grasped_after == [second]
+    assert info["is_success"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", MUG_TASKS)
+def test_sweep_over_init_states_0_to_49(task):
+    from rcnf_gym.envs.libero_env import LiberoEnv
+
+    env = LiberoEnv(task=task, terminate_on_success=False)
+    try:
+        results = {i: run_episode(env, task, init_state=i, seed=i) for i in range(50)}
+    finally:
+        env.close()
+    failures = [i for i, r in results.items() if not r["success"]]
+    assert len(failures) <= 1, (
+        f"task {task}: success {1 - len(failures) / 50:.0%}, failed init states {failures}"
+    )
