@@ -3,9 +3,10 @@
 The mug is grasped by its handle, which points at the robot, so the hand stays outside the
 microwave while the mug goes in (the hand cannot enter: the opening is 14 cm tall). The mug is
 carried to the opening low where the open door leaves room for the hand, over the door's top
-otherwise, slid in and released. The door is closed by pushing its outer face with the hand
-along the door's arc, the target angle leading the measured one, and the hand backs off slowly
-as soon as ``Close`` holds (pressing on, or pulling away fast, springs the door back open).
+otherwise, slid in and released. The door is closed by pushing its outer face with the side of
+the hand, 10 cm from the hinge (farther out, the hand's end catches the door handle as the door
+shuts, and the door springs back open when the hand leaves), stepping into the face at the
+measured door angle each step; the hand backs off slowly once ``Close`` holds.
 """
 
 from __future__ import annotations
@@ -41,9 +42,8 @@ DOOR_LENGTH = 0.26  # hinge to free edge
 DOOR_THICKNESS = 0.025  # outer face distance from the hinge line
 DOOR_DEPTH = 0.065  # outer face plus the handle, which stands out 4 cm near the free edge
 DOOR_TOP = 1.1085
-HAND_HALF = (0.104, 0.037)
-HAND_FRONT = 0.035  # the hand's reach across the fingers (towards the microwave) where it passes the top  # collision hand half-extent along / across the finger axis
-MUG_HANDLE_Z = 0.055  # grip site above the mug's origin (handle grasp)
+HAND_HALF = (0.104, 0.037)  # collision hand half-extent along / across the finger axis
+HAND_FRONT = 0.035  # the hand's reach across the fingers (towards the microwave) at the top's height
 CLOSED_Q = -0.003  # stop pushing once the door is past this (LIBERO's Close needs q > -0.005)
 PUSH_HEIGHT = 0.99  # grip-site height while pushing the door
 OVER_DOOR = 1.15  # grip-site height that clears the door's top (fingers reach 1 cm below the site)
@@ -153,11 +153,12 @@ class MicrowaveExpert(Expert):
     """Task 9: ``In white_yellow_mug_1 microwave_1_heating_region`` and ``Close microwave_1``.
 
     The mug: handle grasp (fingers across the bar, along world x), carried with its bottom at
-    0.96 to 12 cm in front of the release point (low if the hand clears the open door by 2 cm,
-    else over the door's top), slid in, lowered to 0.948 and released 1.8 cm inside the heating
-    region's front bound (the hand must stay in front of the microwave's top edge; the closing
-    door pushes the mug further in). The door: over its top to 2 cm off its outer face, push along
-    the arc until ``q > -0.003``, then back off slowly, out and towards the hinge.
+    0.97 to 12 cm in front of the release point (low if the hand clears the open door by 2 cm,
+    else over the door's top), slid in, lowered to 0.948 and released as deep as the hand can go
+    (its front 3.5 cm short of the microwave's top edge: the origin lands about 1.4 cm inside the
+    heating region; the closing door pushes the mug 3-4 cm further in). The door: over its top to
+    2 cm off its outer face, push along the arc until ``q > -0.003``, then back off slowly, out and
+    towards the hinge.
     """
 
     task_indices = (9,)

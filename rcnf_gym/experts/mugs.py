@@ -6,6 +6,10 @@ the mug hangs from the pinch while it is carried. Placements steer the mug's *or
 bottom; LIBERO's ``On`` reads the origins), through the site-to-origin offset measured once the
 mug is in the hand.
 
+Where the hand would hit a neighbouring mug (the red distractor stands beside the yellow mug's
+handle in about a third of task 4's init states), the rim is pinched instead, at the rim point
+whose hand footprint clears the neighbours best.
+
 Note on frames: ``robot0_eef_quat`` (the orientation OSC_POSE steers) is the hand body's frame,
 in which the fingers slide along the body *y* axis, so ``top_down_quat(yaw)`` closes the fingers
 along world ``yaw + pi/2``; :func:`finger_quat` takes the finger direction itself.
@@ -49,10 +53,8 @@ MUGS: dict[str, MugSpec] = {
     "white_yellow_mug_1": MugSpec((1.0, 0.0, 0.0), 0.064, 0.055, 0.0187, 0.0425, 0.047, 0.1031),
     "red_coffee_mug_1": MugSpec((1.0, 0.0, 0.0), 0.050, 0.07, 0.0158, 0.040, 0.046, 0.1308),
 }
-HAND_FOOTPRINT = (
-    0.100,
-    0.024,
-)  # collision hand half-extent along / across the fingers, below 8 cm above the site
+# collision hand half-extent along / across the fingers, in its lowest 8 cm (3-11 cm above the site)
+HAND_FOOTPRINT = (0.100, 0.024)
 RIM_DROP = 0.015  # rim grasp: grip site this far below the rim
 HANDLE_CLEARANCE = -0.01  # below this (m, hand footprint vs a neighbour mug) grasp the rim instead
 
