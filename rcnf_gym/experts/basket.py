@@ -1,10 +1,11 @@
 """Two objects into the basket (LIBERO-10 tasks 0, 1 and 7).
 
 Each object is picked top-down from a safe height (cans by the body, any finger axis; flat boxes
-across their short side), lifted straight up to the carry height, carried over its slot in the
-basket and dropped from just above the basket walls (object bottom at 0.598): the hand never
-enters the basket. The two slots sit at the basket centre +- (0.027, 0.027): side by side at +-3 cm
-the second can rests on the first, with its origin above the ``In`` box.
+across their short side, a box turned over the basket to lie along its longer interior side),
+lifted straight up to the carry height, carried over its slot in the basket and dropped with the
+fingertips just above the basket walls: the hand never enters the basket. The two slots sit on a
+diagonal at the basket centre +- (0.027, 0.027) (side by side at +-3 cm the second can comes to rest
+on the first, its origin above the ``In`` box).
 
 The finger axis (and for boxes a shift along the long axis) is chosen for clearance from the
 neighbours (milk and juice cartons, ketchup, the basket itself): the descent is vertical and
@@ -38,25 +39,22 @@ FINGER_BOTTOM = -0.009
 
 @dataclass(frozen=True)
 class Item:
-    """A graspable object: how to hold it and how big it is (origin at its centre)."""
+    """A graspable object (origin at its centre) and how to hold it."""
 
     kind: str  # "can" or "box"
-    half: tuple[
-        float, float, float
-    ]  # half-sizes (for boxes along body x, y, z; cans radius, radius, half height)
     grasp_dz: float  # grip site above the origin
     close_steps: int
 
 
 ITEMS: dict[str, Item] = {
-    "alphabet_soup_1": Item("can", (0.0315, 0.0315, 0.038), 0.014, 10),
-    "tomato_sauce_1": Item("can", (0.0315, 0.0315, 0.038), 0.014, 10),
-    "cream_cheese_1": Item("box", (0.0406, 0.0213, 0.0089), -0.002, 10),
-    "butter_1": Item("box", (0.0381, 0.0198, 0.0087), -0.002, 10),
+    "alphabet_soup_1": Item("can", 0.014, 10),
+    "tomato_sauce_1": Item("can", 0.014, 10),
+    "cream_cheese_1": Item("box", 0.001, 10),
+    "butter_1": Item("box", 0.001, 10),
 }
 
-# neighbours the hand must clear: xy half-sizes in the object frame (None: a disc of that radius) and top
-# above the origin
+# neighbours the hand must clear: footprint (xy half-sizes in the object frame, or a disc's radius) and
+# top above the origin
 OBSTACLES: dict[str, tuple[tuple[float, float] | float, float]] = {
     "alphabet_soup_1": (0.0315, 0.038),
     "tomato_sauce_1": (0.0315, 0.038),
@@ -68,9 +66,8 @@ OBSTACLES: dict[str, tuple[tuple[float, float] | float, float]] = {
     "basket_1": ((0.080, 0.087), 0.146),
 }
 
-RELEASE_SITE = (
-    0.600  # grip-site height at release: fingertips 1.3 cm above the basket walls (top 0.573-0.578)
-)
+# grip-site height at release: fingertips 1.3 cm above the basket walls (top 0.573-0.578)
+RELEASE_SITE = 0.600
 SLOT = np.array([0.027, 0.027])  # the two objects at basket centre +- SLOT (world frame, basket yaw 90 deg)
 
 
@@ -183,7 +180,7 @@ class BasketExpert(Expert):
         params = super().sample_params(rng)
         params.update(
             carry_height=float(rng.uniform(0.67, 0.71)),
-            grasp_dz=rng.uniform(-0.003, 0.003, 2).round(5).tolist(),
+            grasp_dz=rng.uniform(-0.002, 0.002, 2).round(5).tolist(),
             slot_jitter=rng.uniform(-0.003, 0.003, (2, 2)).round(5).tolist(),
             release_extra=float(rng.uniform(0.0, 0.01)),
             yaw_preference=float(rng.uniform(-0.3, 0.3)),

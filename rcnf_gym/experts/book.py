@@ -50,6 +50,9 @@ BACK_Y_OFFSET = -0.0032  # the slot's centre in y
 BACK_OFF = (0.004, 0.0, 0.03)  # after opening, move the hand this far (up, slightly forward) ...
 BACK_OFF_SPEED = 0.08  # ... this slowly (action units), lowering the book onto the back wall
 
+# Interior centres of the other compartments relative to the caddy origin (walls' inner faces; the
+# region sites sit 3-6 mm off them, and the left/right interiors leave the book only 7.6 mm a side)
+INTERIOR_CENTRE = {"left": (0.0, -0.1395), "right": (0.0, 0.1387), "front": (0.0342, -0.0026)}
 FLOOR_ABOVE_CADDY = 0.0138  # compartment floors: top 0.9008 for the caddy origin at 0.887
 UPRIGHT_DROP = 0.025  # the other compartments: release the upright book this far above the floor
 
@@ -165,6 +168,10 @@ class BookExpert(Expert):
                 memo["goal"] = hand.gripper_pose(goal_pos, goal_rot)
             return memo["goal"]
 
+        def above_goal(obs: dict, info: dict) -> tuple[np.ndarray, np.ndarray]:
+            gpos, gquat = at_goal(obs, info)  # straight above the release pose: the descent is vertical
+            return np.array([gpos[0], gpos[1], max(carry, gpos[2] + p["hover"])]), gquat
+
         def held_here(key: str, shift: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Target:
             def target(obs: dict, info: dict) -> tuple[np.ndarray, np.ndarray]:
                 if key not in memo:
@@ -222,6 +229,16 @@ class BookExpert(Expert):
             ),
             Stage(
                 "place",
+                above_goal,
+                CLOSE,
+                tolerance=0.003,
+                angle_tolerance=0.02,
+                max_steps=40,
+                max_speed=0.5 * speed,
+                obj=BOOK,
+            ),
+            Stage(
+                "place",
                 at_goal,
                 CLOSE,
                 tolerance=0.002,
@@ -261,8 +278,11 @@ class BookExpert(Expert):
             ]
             low = min(corners, key=lambda c: rot.apply(c)[2])
             return edge - rot.apply(low), rot
-        # upright, the box's centre over the region's centre, bottom UPRIGHT_DROP above the floor
+        # upright, the box's centre over the compartment's interior centre, bottom UPRIGHT_DROP above the floor
         caddy = np.asarray(info["object_poses"][CADDY], dtype=np.float64)
+        dx, dy = INTERIOR_CENTRE[where]
         floor = caddy[2] + FLOOR_ABOVE_CADDY
-        centre = np.array([region[0] + jitter[0], region[1] + jitter[1], floor + UPRIGHT_DROP + BOOK_HALF[2]])
+        centre = np.array(
+            [caddy[0] + dx + jitter[0], caddy[1] + dy + jitter[1], floor + UPRIGHT_DROP + BOOK_HALF[2]]
+        )
         return centre - yaw_rot.apply(BOOK_CENTRE), yaw_rot
