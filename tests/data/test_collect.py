@@ -1,0 +1,91 @@
+"""Collection with the real book-task expert on the real scene: resume, atomic merge, splits."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from rcnf_gym.data.collect import SPLITS, collect, demo_jobs, parts_dir_for, split_of
+from rcnf_gym.data.episodes import episode_index, iter_episodes
+
+
+def test_splits_partition_the_fifty_init_states():
+    ids = sorted(i for ids in SPLITS.values() for i in ids)
+    assert ids == list(range(50))
+    assert {split_of(j.init_state_id) for j in demo_jobs([5], 60)} == {"train", "val", "calib1", "calib2"}
+
+
+def test_demo_jobs_have_distinct_seeds_and_names():
+    jobs = demo_jobs([0, 5], 50)
+    assert len({j.seed for j in jobs}) == 100 and len({j.name for j in jobs}) == 100
+
+
+def _collect_in_subprocess(out, n, kill_after_parts=None):
+    code = (
+        "from rcnf_gym.data.collect import collect, demo_jobs\n"
+        f"collect(demo_jobs([5], {n}), {str(out)!r}, workers=1, progress=False)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.DEVNULL, start_new_session=True)
+    if kill_after_parts is None:
+        assert proc.wait(timeout=600) == 0
+        return
+    parts = parts_dir_for(out)
+    deadline = time.time() + 600
+    while time.time() < deadline:
+        done = [p for p in parts.glob("*")] if parts.is_dir() else []
+        if (
+            len([p for p in done if p.suffix in (".h5", ".json") and not p.name.startswith(".")])
+            >= kill_after_parts
+        ):
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def test_killed_collection_resumes_to_the_same_episodes(tmp_path):
+    whole, resumed = tmp_path / "whole.h5", tmp_path / "resumed.h5"
+    report = collect(demo_jobs([5], 3), whole, workers=1, progress=False)
+    assert report["kept"] + len(report["failures"]) == 3
+    _collect_in_subprocess(resumed, 3, kill_after_parts=1)
+    assert not resumed.exists()  # killed before the merge: no half file
+    assert any(parts_dir_for(resumed).iterdir())
+    _collect_in_subprocess(resumed, 3)
+    assert not parts_dir_for(resumed).exists()
+    a, b = dict(iter_episodes(whole)), dict(iter_episodes(resumed))
+    assert sorted(a) == sorted(b)
+    for name in a:
+        for key in ("actions", "robot_state", "points"):
+            np.testing.assert_array_equal(a[name][key], b[name][key])
+    failures = json.loads((tmp_path / "resumed.h5.failures.json").read_text())
+    assert len(failures) + len(b) == 3
+
+
+@pytest.mark.slow
+def test_collection_keeps_only_successes_that_hold_at_the_end(tmp_path):
+    out = tmp_path / "demos.h5"
+    collect(demo_jobs([5], 4), out, workers=2, progress=False)
+    index = episode_index(out)
+    assert index and all(attrs["success"] for attrs in index.values())
+    for _, ep in iter_episodes(out):
+        assert ep["is_success"][-1]
+
+
+def test_benchmark_jobs_run_under_their_anomaly_and_record_labels(tmp_path):
+    from rcnf_gym.data.benchmark import benchmark_jobs
+
+    jobs = [j for j in benchmark_jobs([5], 1) if j.anomaly in ("slippage", "")][:2]
+    out = tmp_path / "bench.h5"
+    collect(jobs, out, workers=1, progress=False)
+    episodes = dict(iter_episodes(out))
+    slip = next(e for n, e in episodes.items() if n.endswith("_slippage"))
+    t = slip["attrs"]["t_anomaly"]
+    assert slip["attrs"]["anomaly_type"] == "slippage" and t > 0
+    assert slip["anomaly_label"].tolist() == [int(k >= t) for k in range(len(slip["anomaly_label"]))]
+    normal = next(e for n, e in episodes.items() if not n.endswith("_slippage"))
+    assert "anomaly_label" not in normal and normal["attrs"]["success"]
