@@ -1,4 +1,4 @@
-"""The examples in the public modules' docstrings run and give what they show (detectors: tests/detectors)."""
+"""The examples in the public modules' docstrings run and give what they show."""
 
 from __future__ import annotations
 
@@ -19,6 +19,15 @@ MODULES = [
     "rcnf_gym.eval.evaluate",
     "rcnf_gym.wrappers.anomalies",
     "rcnf_gym.experts.primitives",
+    "rcnf_gym.data.windows",
+    "rcnf_gym.detectors.base",
+    "rcnf_gym.detectors.calibration",
+    "rcnf_gym.detectors.rcnf.cli",
+    "rcnf_gym.detectors.rcnf.config",
+    "rcnf_gym.detectors.rcnf.detector",
+    "rcnf_gym.detectors.rcnf.embedding",
+    "rcnf_gym.detectors.rcnf.flow",
+    "rcnf_gym.detectors.rcnf.sampler",
 ]
 
 
