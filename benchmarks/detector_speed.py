@@ -1,13 +1,13 @@
 """Speed and memory of the RC-NF detector, the default model and each Table 2 ablation, on the CPU.
 
-For each model: the latency of ``detector.score`` at batch 1 (the monitor's case: input checks,
-normalisation, the traced flow) on 1 and on 2 CPU threads, as wall-clock medians over ``--calls``
-calls, with the 90th percentile and the median of the quietest tenth of the calls; its CPU time on
-1 thread (what a call costs with a core to itself: on a shared machine the wall clock also counts
-waiting for one), and the same CPU time for the eager (untraced) flow; scoring throughput at batch
-64; parameter count and peak resident memory while scoring; training throughput (forward, backward
-and Adam step at batch 256, 2 threads) and its peak memory. Each model runs in a fresh process, so
-that peak memory is its own. The goal is <= 5 ms a window at batch 1 on one core.
+Latency is that of ``detector.score`` at batch 1 (the monitor's case: input checks, normalisation,
+the traced flow), on 1 and on 2 CPU threads: the median over ``--calls`` calls, the 90th percentile,
+and the CPU time of a call on 1 thread (what it costs with a core to itself; on a shared machine the
+wall clock also counts waiting for one). The eager (untraced) flow's CPU time is shown beside it.
+All models are timed in one process in alternating rounds, so that machine noise hits them alike.
+Throughput is windows/s scored at batch 64. Memory and training are measured in a fresh process per
+model: peak resident memory after scoring, then training throughput (forward, backward and Adam step
+at batch 256, 2 threads) and the peak memory with it. The goal is <= 5 ms a window at batch 1 on one core.
 
     python benchmarks/detector_speed.py [--models full no_robot_state] [--calls 300]
 
@@ -25,28 +25,31 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 OUT = Path(__file__).parent / "results"
 ABLATIONS = ["full", "no_task_embedding", "no_robot_state", "no_positional_branch", "no_shape_branch"]
+TASKS = [f"task_{i}" for i in range(10)]
 
 
 def _rss_mb() -> float:
+    """Peak resident memory of this process (VmHWM: unlike ru_maxrss, not inherited over fork+exec)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def _latencies(fn, calls: int, warmup: int = 20, clock=time.perf_counter) -> list[float]:
-    for _ in range(min(warmup, calls)):
-        fn()
-    out = []
-    for _ in range(calls):
-        t0 = clock()
-        fn()
-        out.append(clock() - t0)
-    return out
+def _batch(rng: np.random.Generator, b: int, window: int = 12, points: int = 64) -> dict:
+    return {
+        "points": rng.uniform(-1, 1, (b, window, points, 2)).astype(np.float32),
+        "robot_state": rng.normal(size=(b, window, 16)).astype(np.float32),
+        "task": [TASKS[i % len(TASKS)] for i in range(b)],
+    }
 
 
-def bench_one(name: str, calls: int) -> dict:
-    """Measure one model (runs in its own process; see main)."""
-    import numpy as np
+def _detector(name: str, jit: bool = True):
+    """An untrained detector for 10 tasks, its ActNorms data-initialised."""
     import torch
 
     from rcnf_gym.detectors.rcnf.config import RCNFConfig
@@ -54,81 +57,110 @@ def bench_one(name: str, calls: int) -> dict:
     from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
     from rcnf_gym.detectors.rcnf.inputs import StateNorm
 
-    base_rss = _rss_mb()
     cfg = RCNFConfig.ablation(name)
-    tasks = [f"task_{i}" for i in range(10)]
-    rng = np.random.default_rng(0)
-
-    def batch(b: int) -> dict:
-        return {
-            "points": rng.uniform(-1, 1, (b, cfg.window, cfg.num_points, 2)).astype(np.float32),
-            "robot_state": rng.normal(size=(b, cfg.window, 16)).astype(np.float32),
-            "task": [tasks[i % 10] for i in range(b)],
-        }
-
-    det = RCNFDetector(cfg).build(TaskVocabulary.build(tasks, dim=cfg.window), StateNorm.identity())
-    model = det.model
-    one, big = batch(1), batch(64)
+    det = RCNFDetector(cfg, jit=jit).build(TaskVocabulary.build(TASKS, dim=cfg.window), StateNorm.identity())
     with torch.no_grad():
-        model.train()(*det.inputs(big))  # ActNorm data initialisation
-    row = {"model": name, "parameters": sum(p.numel() for p in model.parameters())}
+        det.model.train()(*det.inputs(_batch(np.random.default_rng(1), 64)))
+    det.invalidate()
+    return det
+
+
+def _timed(fn, clock) -> float:
+    t0 = clock()
+    fn()
+    return clock() - t0
+
+
+def interleaved(fns: dict, calls: int, clock=time.perf_counter, rounds: int = 10) -> dict[str, np.ndarray]:
+    """Seconds per call of each function, ``calls`` calls each in ``rounds`` alternating rounds."""
+    for fn in fns.values():
+        for _ in range(5):
+            fn()
+    out: dict[str, list[float]] = {name: [] for name in fns}
+    per_round = max(1, calls // rounds)
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            out[name] += [_timed(fn, clock) for _ in range(per_round)]
+    return {name: np.asarray(v) for name, v in out.items()}
+
+
+def latency_rows(models: list[str], calls: int) -> list[dict]:
+    import torch
+
+    rng = np.random.default_rng(0)
+    one, big = _batch(rng, 1), _batch(rng, 64)
+    dets = {name: _detector(name) for name in models}
+    eager = {name: _detector(name, jit=False) for name in models}
+    rows = {
+        name: {"model": name, "parameters": sum(p.numel() for p in d.model.parameters())}
+        for name, d in dets.items()
+    }
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        lat = np.array(_latencies(lambda: det.score(one), calls)) * 1e3
-        row[f"b1_ms_{threads}t"] = float(np.median(lat))
-        row[f"b1_p90_ms_{threads}t"] = float(np.percentile(lat, 90))
-        # the least disturbed of 10 consecutive rounds: the figure when nothing else shares the cores
-        row[f"b1_best_round_ms_{threads}t"] = float(min(np.median(r) for r in np.array_split(lat, 10)))
-        row[f"b64_windows_per_s_{threads}t"] = 64 / float(np.median(_latencies(lambda: det.score(big), 20)))
+        lat = interleaved({n: (lambda d=d: d.score(one)) for n, d in dets.items()}, calls)
+        thr = interleaved({n: (lambda d=d: d.score(big)) for n, d in dets.items()}, 10, rounds=5)
+        print(f"timed {threads} thread(s)", file=sys.stderr, flush=True)
+        for name in models:
+            rows[name][f"b1_ms_{threads}t"] = float(np.median(lat[name])) * 1e3
+            rows[name][f"b1_p90_ms_{threads}t"] = float(np.percentile(lat[name], 90)) * 1e3
+            rows[name][f"b64_windows_per_s_{threads}t"] = 64 / float(np.median(thr[name]))
     torch.set_num_threads(1)
-    # CPU time of the calling thread: with 1 intra-op thread all the work runs on it
-    cpu = np.array(_latencies(lambda: det.score(one), calls, clock=time.thread_time)) * 1e3
-    row["b1_cpu_ms_1t"] = float(np.median(cpu))
-    eager = RCNFDetector(cfg, jit=False)
-    eager.model, eager.vocab, eager.norm = model, det.vocab, det.norm
-    eager_cpu = np.array(_latencies(lambda: eager.score(one), calls, clock=time.thread_time)) * 1e3
-    row["b1_eager_cpu_ms_1t"] = float(np.median(eager_cpu))
-    row["scoring_peak_rss_mb"] = _rss_mb()
-    row["scoring_rss_over_import_mb"] = _rss_mb() - base_rss
+    cpu = interleaved({n: (lambda d=d: d.score(one)) for n, d in dets.items()}, calls, clock=time.thread_time)
+    cpu_eager = interleaved(
+        {n: (lambda d=d: d.score(one)) for n, d in eager.items()}, calls, clock=time.thread_time
+    )
+    for name in models:
+        rows[name]["b1_cpu_ms_1t"] = float(np.median(cpu[name])) * 1e3
+        rows[name]["b1_eager_cpu_ms_1t"] = float(np.median(cpu_eager[name])) * 1e3
+    return [rows[name] for name in models]
 
+
+def memory_row(name: str) -> dict:
+    """Peak memory when scoring, then training speed and peak memory (run in a fresh process)."""
+    import torch
+
+    base = _rss_mb()
+    rng = np.random.default_rng(0)
+    det = _detector(name)
+    det.score(_batch(rng, 1))
+    det.score(_batch(rng, 64))
+    row = {"scoring_peak_rss_mb": _rss_mb(), "scoring_rss_over_import_mb": _rss_mb() - base}
     torch.set_num_threads(2)
+    model, train = det.model.train(), _batch(rng, 256)
     opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-    train_batch = batch(256)
-    model.train()
 
-    def train_step() -> None:
-        loss = model.nll(*det.inputs(train_batch)).mean()
+    def step() -> None:
+        loss = model.nll(*det.inputs(train)).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
 
-    row["train_windows_per_s_2t"] = 256 / float(np.median(_latencies(train_step, 5)))
+    step()
+    row["train_windows_per_s_2t"] = 256 / float(
+        np.median([_timed(step, time.perf_counter) for _ in range(3)])
+    )
     row["training_peak_rss_mb"] = _rss_mb()
     return row
 
 
 def to_markdown(rows: list[dict], meta: dict) -> str:
     lines = [
-        f"RC-NF detector speed on {meta['cpu']} ({meta['cores']} cores), torch {meta['torch']}; "
-        f"load average {meta['load_before']} before, {meta['load_after']} after. Latency = median of "
-        f"{meta['calls']} calls of `detector.score` at batch 1 (p90; median of the quietest tenth of the calls).",
+        f"RC-NF detector on {meta['cpu']} ({meta['cores']} cores), torch {meta['torch']}, load average "
+        f"{meta['load_before']} before and {meta['load_after']} after; batch-1 figures: median (p90) of "
+        f"{meta['calls']} calls of `detector.score`.",
         "",
-        "| model | params | b1 ms, 1 thread | b1 CPU ms, 1 thread | b1 ms, 2 threads | b1 CPU ms eager, 1 thread "
-        "| windows/s b64, 1 thread "
-        "| windows/s b64, 2 threads | scoring peak RSS MB (over import) | train windows/s b256, 2 threads "
+        "| model | params | b1 ms, 1 thread | b1 CPU ms, 1 thread | b1 ms, 2 threads | eager b1 CPU ms "
+        "| windows/s b64, 1 / 2 threads | scoring peak RSS MB (over import) | train windows/s b256 "
         "| training peak RSS MB |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['model']} | {r['parameters']:,} "
-            f"| {r['b1_ms_1t']:.2f} ({r['b1_p90_ms_1t']:.2f}; {r['b1_best_round_ms_1t']:.2f}) "
-            f"| {r['b1_cpu_ms_1t']:.2f} "
-            f"| {r['b1_ms_2t']:.2f} ({r['b1_p90_ms_2t']:.2f}; {r['b1_best_round_ms_2t']:.2f}) "
-            f"| {r['b1_eager_cpu_ms_1t']:.2f} | "
-            f"{r['b64_windows_per_s_1t']:.0f} | {r['b64_windows_per_s_2t']:.0f} | "
-            f"{r['scoring_peak_rss_mb']:.0f} ({r['scoring_rss_over_import_mb']:.0f}) | "
-            f"{r['train_windows_per_s_2t']:.0f} | {r['training_peak_rss_mb']:.0f} |"
+            f"| {r['model']} | {r['parameters']:,} | {r['b1_ms_1t']:.2f} ({r['b1_p90_ms_1t']:.2f}) "
+            f"| {r['b1_cpu_ms_1t']:.2f} | {r['b1_ms_2t']:.2f} ({r['b1_p90_ms_2t']:.2f}) "
+            f"| {r['b1_eager_cpu_ms_1t']:.2f} | {r['b64_windows_per_s_1t']:.0f} / {r['b64_windows_per_s_2t']:.0f} "
+            f"| {r['scoring_peak_rss_mb']:.0f} ({r['scoring_rss_over_import_mb']:.0f}) "
+            f"| {r['train_windows_per_s_2t']:.0f} | {r['training_peak_rss_mb']:.0f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -148,27 +180,24 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--models", nargs="*", default=ABLATIONS, choices=ABLATIONS)
-    parser.add_argument("--calls", type=int, default=300, help="batch-1 calls per measurement")
-    parser.add_argument("--one", choices=ABLATIONS, help=argparse.SUPPRESS)  # child process mode
+    parser.add_argument("--calls", type=int, default=300, help="batch-1 calls per model and measurement")
+    parser.add_argument("--memory", choices=ABLATIONS, help=argparse.SUPPRESS)  # child process mode
     args = parser.parse_args()
-    if args.one:
-        print(json.dumps(bench_one(args.one, args.calls)))
+    if args.memory:
+        print(json.dumps(memory_row(args.memory)))
         return
     import torch
 
-    meta = {
-        "cpu": _cpu_name(),
-        "cores": os.cpu_count(),
-        "torch": torch.__version__,
-        "calls": args.calls,
-        "load_before": round(os.getloadavg()[0], 2),
-    }
-    rows = []
-    for name in args.models:
-        cmd = [sys.executable, __file__, "--one", name, "--calls", str(args.calls)]
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-        rows.append(json.loads(out.strip().splitlines()[-1]))
-        print(f"{name}: {rows[-1]['b1_ms_1t']:.2f} ms a window at batch 1 on 1 thread", flush=True)
+    meta = {"cpu": _cpu_name(), "cores": os.cpu_count(), "torch": torch.__version__, "calls": args.calls}
+    meta["load_before"] = round(os.getloadavg()[0], 2)
+    rows = latency_rows(args.models, args.calls)
+    for row in rows:
+        cmd = [sys.executable, __file__, "--memory", row["model"]]
+        row.update(
+            json.loads(
+                subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.splitlines()[-1]
+            )
+        )
     meta["load_after"] = round(os.getloadavg()[0], 2)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "detector_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
