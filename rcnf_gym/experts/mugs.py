@@ -171,18 +171,29 @@ class Move(Stage):
 
 
 class HeldOffset:
-    """Site-minus-origin offset of a carried object, measured the first time a target asks for it."""
+    """Site-minus-origin offset of a carried object, measured the first time a target asks for it.
+
+    Calling it gives the offset as measured (world frame); :meth:`turned` gives it for the hand
+    turned to another orientation (the object turns with the hand).
+    """
 
     def __init__(self, name: str) -> None:
         self.name = name
         self.value: np.ndarray | None = None
+        self.hand: Rotation | None = None
 
     def __call__(self, obs: dict, info: dict) -> np.ndarray:
         if self.value is None:
-            site, _ = eef_pose(obs)
+            site, quat = eef_pose(obs)
             origin, _ = pose_of(info, self.name)
             self.value = np.asarray(site, dtype=np.float64) - origin
+            self.hand = Rotation.from_quat(quat)
         return self.value
+
+    def turned(self, obs: dict, info: dict, quat: np.ndarray) -> np.ndarray:
+        value = self(obs, info)
+        assert self.hand is not None
+        return (Rotation.from_quat(quat) * self.hand.inv()).apply(value)
 
 
 def still(quat: np.ndarray) -> Target:
@@ -201,8 +212,12 @@ def rise_to(height: float, quat: np.ndarray) -> Target:
     return lambda obs, info: (np.array([*eef_pose(obs)[0][:2], height]), quat)
 
 
-def origin_to(offset: HeldOffset, goal: Callable[[dict, dict], np.ndarray], quat: np.ndarray) -> Target:
-    """Target that brings the held object's origin to ``goal(obs, info)``."""
+def origin_to(
+    offset: HeldOffset, goal: Callable[[dict, dict], np.ndarray], quat: np.ndarray, turn: bool = False
+) -> Target:
+    """Target that brings the held object's origin to ``goal(obs, info)`` (``turn``: with the hand at ``quat``)."""
+    if turn:
+        return lambda obs, info: (goal(obs, info) + offset.turned(obs, info, quat), quat)
     return lambda obs, info: (goal(obs, info) + offset(obs, info), quat)
 
 
@@ -223,11 +238,13 @@ def pick_and_place(
     carry: Carry,
     retreat_height: float,
     lift_height: float = 0.10,
+    carry_quat: np.ndarray | None = None,
 ) -> list[Stage]:
     """Approach over ``grasp``, descend, close, lift, carry the origin over the goal, lower, release, rise.
 
     The episode's speed scales every move; its waypoint noise shifts the via points (over the
-    grasp, after the lift) but not the grasp or release points.
+    grasp, after the lift) but not the grasp or release points. ``carry_quat`` turns the hand
+    (and the object with it) during the transport.
     """
     p = expert.params
     speed = float(p["speed"])
@@ -248,6 +265,9 @@ def pick_and_place(
     def near_goal(obs: dict, info: dict) -> np.ndarray:
         return carry.goal(obs, info) + np.array([0.0, 0.0, carry.descent_stop])
 
+    turn = carry_quat is not None
+    place_quat = quat if carry_quat is None else carry_quat
+
     return [
         Move(
             "approach", at(above, quat), OPEN, tolerance=0.015, angle_tolerance=0.1, max_speed=speed, obj=obj
@@ -258,20 +278,33 @@ def pick_and_place(
         Stage("grasp", at(grasp, quat), CLOSE, steps=GRASP_STEPS, obj=obj),
         Move("lift", at(lifted, quat), CLOSE, tolerance=0.02, max_speed=0.7 * speed, obj=obj),
         Move(
-            "transport", origin_to(offset, over_goal, quat), CLOSE, tolerance=0.015, max_speed=speed, obj=obj
+            "transport",
+            origin_to(offset, over_goal, place_quat, turn),
+            CLOSE,
+            tolerance=0.015,
+            angle_tolerance=0.1 if turn else 0.06,
+            max_speed=speed,
+            obj=obj,
         ),
-        Move("place", origin_to(offset, near_goal, quat), CLOSE, tolerance=0.01, max_speed=speed, obj=obj),
         Move(
             "place",
-            origin_to(offset, carry.goal, quat),
+            origin_to(offset, near_goal, place_quat, turn),
+            CLOSE,
+            tolerance=0.01,
+            max_speed=speed,
+            obj=obj,
+        ),
+        Move(
+            "place",
+            origin_to(offset, carry.goal, place_quat, turn),
             CLOSE,
             tolerance=0.004,
             max_steps=40,
             max_speed=0.4 * speed,
             obj=obj,
         ),
-        Stage("release", still(quat), OPEN, steps=RELEASE_STEPS, obj=obj),
-        Move("retreat", rise_to(retreat_height, quat), OPEN, tolerance=0.02, max_speed=speed, obj=obj),
+        Stage("release", still(place_quat), OPEN, steps=RELEASE_STEPS, obj=obj),
+        Move("retreat", rise_to(retreat_height, place_quat), OPEN, tolerance=0.02, max_speed=speed, obj=obj),
     ]
 
 
@@ -351,7 +384,15 @@ class TwoMugsPlatesExpert(Expert):
 # --------------------------------------------------------------------------- task 6
 PUDDING = "chocolate_pudding_1"
 PUDDING_REGION = "living_room_table_plate_right_region"
-PUDDING_GOAL_XY = (0.15, 0.125)  # inside the right-of-plate region (0.15, 0.10) +- 0.05, clear of the plate
+# The pudding is carried turned by 90 deg, so it lies along y and the fingers open along x (across
+# its long side they would open towards the plate and strike its rim); its origin goes inside the
+# right-of-plate region (0.15, 0.10) +- 0.05 with its near end 8 mm clear of the plate's rim, and it is
+# released 4 mm above its resting height (from higher, the light box bounces off the table).
+PUDDING_GOAL_X = 0.15
+PUDDING_GOAL_Y = (0.12, 0.142)
+PUDDING_HALF_LENGTH = 0.0406
+PLATE_RADIUS = 0.069
+PUDDING_DROP = 0.004
 
 
 class MugPuddingExpert(Expert):
@@ -369,7 +410,7 @@ class MugPuddingExpert(Expert):
 
     def sample_params(self, rng: np.random.Generator) -> dict[str, Any]:
         params = {**super().sample_params(rng), **mug_params(rng)}
-        params["pudding_shift"] = rng.uniform(-0.008, 0.008, 2).round(5).tolist()
+        params["pudding_shift"] = rng.uniform(-0.006, 0.006, 2).round(5).tolist()
         params["pudding_grasp_shift"] = float(rng.uniform(-0.01, 0.01))
         params["pudding_carry_height"] = float(rng.uniform(0.49, 0.52))  # its origin; the table is at 0.437
         return params
@@ -394,7 +435,13 @@ class MugPuddingExpert(Expert):
         grasp = origin + along * float(p["pudding_grasp_shift"]) + np.array([0.0, 0.0, 0.003])
         grasp = grasp + np.asarray(p["approach_offset"], dtype=np.float64) * np.array([1.0, 1.0, 0.25])
         shift = np.asarray(p["pudding_shift"], dtype=np.float64)
-        goal = np.array([PUDDING_GOAL_XY[0] + shift[0], PUDDING_GOAL_XY[1] + shift[1], origin[2] + 0.01])
+        # turned to lie along y, its near end clear of the plate's rim
+        plate, _ = pose_of(info, "plate_1")
+        y = np.clip(plate[1] + PLATE_RADIUS + PUDDING_HALF_LENGTH + 0.008, *PUDDING_GOAL_Y)
+        goal = np.array([PUDDING_GOAL_X + shift[0], y + shift[1], origin[2] + PUDDING_DROP])
         carry = Carry(lambda obs, info: goal, float(p["pudding_carry_height"]))
-        quat = finger_quat(long_yaw + np.pi / 2)
-        return pick_and_place(self, PUDDING, grasp, quat, carry, 0.60, lift_height=0.07)
+        grasp_quat = finger_quat(long_yaw + np.pi / 2)  # across the short side
+        carry_quat = finger_quat(0.0)  # fingers along x: the long side along y
+        return pick_and_place(
+            self, PUDDING, grasp, grasp_quat, carry, 0.60, lift_height=0.07, carry_quat=carry_quat
+        )

@@ -92,6 +92,19 @@ def test_resting_checks():
     assert not resting_on(info, "mug", "plate") and not in_region(info, "mug", "zone", 0.47)
 
 
+def test_held_offset_turns_with_the_hand():
+    from rcnf_gym.experts.mugs import HeldOffset, finger_quat
+
+    state = np.zeros(16, np.float32)
+    state[9:12] = [0.1, 0.2, 0.5]
+    state[12:16] = finger_quat(np.pi / 2)  # hand yaw 0
+    info = {"object_poses": {"box": np.array([0.1, 0.23, 0.49, 0, 0, 0, 1.0])}}
+    offset = HeldOffset("box")
+    np.testing.assert_allclose(offset({"robot_state": state}, info), [0.0, -0.03, 0.01], atol=1e-6)
+    turned = offset.turned({"robot_state": state}, info, finger_quat(0.0))  # hand yaw +90 deg
+    np.testing.assert_allclose(turned, [0.03, 0.0, 0.01], atol=1e-6)
+
+
 def test_rim_grasp_where_the_handle_grasp_would_hit_the_red_mug():
     """Task 4 init state 6: the yellow mug's handle points at the red mug; the expert grasps the rim."""
     from rcnf_gym.experts.mugs import MUGS, cup_axis, mug_grasp
