@@ -1,8 +1,9 @@
 """Book into a compartment of the desk caddy (LIBERO-10 task 5 and its LIBERO-90 variants 10-12).
 
 The book stands upright on the study table. The expert grasps its top edge from above, fingers
-across the thickness, lifts it to the carry height, turns it over the goal compartment and
-lowers it in:
+across the thickness and the palm clear of the book's top (a palm touching it kicks the book when
+the fingers open), lifts it to the carry height, turns it over the goal compartment, aligns
+straight above the release pose and lowers it in:
 
 * **back** (task 5): LIBERO's ``In`` box of the back compartment starts 2 cm above the others, so a
   book standing upright on the back floor has its origin 3.5 mm too low. The book is released
@@ -102,7 +103,9 @@ class BookExpert(Expert):
         params = super().sample_params(rng)
         params.update(
             carry_height=float(rng.uniform(1.18, 1.23)),
-            grasp_depth=float(rng.uniform(0.025, 0.031)),  # grip site this far below the book top
+            grasp_depth=float(
+                rng.uniform(0.024, 0.029)
+            ),  # grip site below the book top (palm 3.1 cm above the site)
             grasp_shift=float(rng.uniform(-0.008, 0.008)),  # along the book's length
             close_steps=int(rng.integers(10, 15)),
             hover=float(rng.uniform(0.06, 0.09)),  # above the release pose before the descent
@@ -125,6 +128,12 @@ class BookExpert(Expert):
         centre = book[:3] + book_rot.apply(BOOK_CENTRE + np.array([0.0, p["grasp_shift"], 0.0]))
         top_z = book[2] + book_rot.apply([0.0, 0.0, BOOK_TOP])[2]
         region = np.asarray(info["regions"][f"{CADDY}_{where}_contain_region"], dtype=np.float64)
+        lo, hi = region[:3] - region[3:] - np.array([0.0, 0.0, 0.01]), region[:3] + region[3:]
+        if np.all(book[:3] >= lo) and np.all(book[:3] <= hi):  # already in (a restart after the release)
+            up = np.array([eef[0], eef[1], max(eef[2], p["retreat_height"])])
+            return [
+                Stage("retreat", _fixed(up, quat), OPEN, tolerance=0.01, max_steps=60, max_speed=0.5 * speed)
+            ]
 
         # Hand yaw at the grasp (fingers across the thickness: hand x along the book's length) and the
         # book's yaw at the goal (thin axis along world x for back/front, along y for left/right):

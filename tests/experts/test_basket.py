@@ -62,7 +62,7 @@ def episode(request):
     env = make_env(task)
     try:
         full = run_episode(env, task, init_state_id=0, seed=0)
-        again = run_episode(env, task, init_state_id=0, seed=0, max_steps=PREFIX) if task == 0 else None
+        again = run_episode(env, task, init_state_id=0, seed=0, max_steps=PREFIX)
     finally:
         env.close()
     return task, full, again
@@ -85,9 +85,7 @@ def test_phases_follow_the_plan(episode):
 
 
 def test_same_seed_gives_the_same_actions(episode):
-    task, ep, again = episode
-    if again is None:
-        pytest.skip("checked on task 0")
+    _, ep, again = episode
     assert len(again["actions"]) == PREFIX
     np.testing.assert_array_equal(again["actions"], ep["actions"][:PREFIX])
 
