@@ -36,9 +36,10 @@ def _rollout(args: argparse.Namespace) -> int:
 
 def _collect(args: argparse.Namespace) -> int:
     """Roll out the scripted experts and keep the successful episodes as demonstrations (HDF5)."""
-    from rcnf_gym.data.collect import collect, demo_jobs, parse_tasks
+    from rcnf_gym.data.collect import SPLITS, collect, demo_jobs, parse_tasks
 
-    jobs = demo_jobs(parse_tasks(args.tasks), args.episodes)
+    splits = list(SPLITS) if args.splits == "all" else [s.strip() for s in args.splits.split(",")]
+    jobs = demo_jobs(parse_tasks(args.tasks), args.episodes, splits)
     env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
     report = collect(jobs, args.out, workers=args.workers, env_kwargs=env_kwargs)
     _print_collect_report(report, args.out)
@@ -130,6 +131,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("collect", help=_collect.__doc__)
     p.add_argument("--tasks", default="all", help="'all', 'all+variants', or indices/names, comma-separated")
     p.add_argument("--episodes", type=int, default=50, help="episodes per task")
+    p.add_argument(
+        "--splits",
+        default="all",
+        help="init-state splits to cycle through: 'all' (ids 0-49) or names from train,val,calib1,calib2,test",
+    )
     p.add_argument("--out", default="data/libero10_demos.h5")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")

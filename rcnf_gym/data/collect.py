@@ -86,17 +86,34 @@ def parse_tasks(spec: str | Sequence[str]) -> list[int]:
     return list(dict.fromkeys(out))
 
 
-def demo_jobs(tasks: Iterable[int], episodes: int, splits: Sequence[str] = DEMO_SPLITS) -> list[EpisodeJob]:
+def demo_jobs(tasks: Iterable[int], episodes: int, splits: Sequence[str] = tuple(SPLITS)) -> list[EpisodeJob]:
     """``episodes`` jobs per task, cycling through the init states of ``splits``, distinct seeds.
+
+    By default all 50 init states in order, so ``episodes=50`` runs each once: the ``test`` ones
+    (40-49) are the expert's reference rollouts on the benchmark's init states (with other seeds
+    than the benchmark's); training and calibration read only :data:`DEMO_SPLITS`.
+
+    The seed is ``task * 10_000 + 100 * round + init_state_id`` (``round``: how many times the
+    cycle has passed that init state), so a job is the same job whatever ``splits`` it came from:
+    collecting more calibration episodes into an existing file adds rounds, never repeats one.
 
     >>> [(j.init_state_id, j.seed) for j in demo_jobs([5], 3)]
     [(0, 50000), (1, 50001), (2, 50002)]
+    >>> [(j.init_state_id, j.seed) for j in demo_jobs([5], 4, splits=["calib1"])]
+    [(34, 50034), (35, 50035), (36, 50036), (34, 50134)]
     """
+    unknown = [s for s in splits if s not in SPLITS]
+    if unknown or not splits:
+        raise ValueError(f"splits={list(splits)!r}; expected a non-empty subset of {list(SPLITS)}")
     pool = [i for s in splits for i in SPLITS[s]]
-    if episodes < 1:
-        raise ValueError(f"episodes={episodes}; expected at least 1 per task")
+    if episodes < 1 or episodes > 100 * len(pool):
+        raise ValueError(f"episodes={episodes}; expected 1 to {100 * len(pool)} per task for these splits")
     return [
-        EpisodeJob(task, pool[k % len(pool)], SEED_BASE["demo"] + task * 10_000 + k)
+        EpisodeJob(
+            task,
+            pool[k % len(pool)],
+            SEED_BASE["demo"] + task * 10_000 + 100 * (k // len(pool)) + pool[k % len(pool)],
+        )
         for task in tasks
         for k in range(episodes)
     ]

@@ -116,15 +116,22 @@ class HDF5WindowDataset:
 
 
 def open_window_splits(
-    path: str | Path, window: int = DEFAULT_WINDOW, stride: int = 1
+    path: str | Path, window: int = DEFAULT_WINDOW, stride: int = 1, tasks: Sequence[str] | None = None
 ) -> dict[str, HDF5WindowDataset]:
     """The ``train``, ``val``, ``calib1`` and ``calib2`` windows of a demonstrations file.
 
-    Splits are by init-state id (recorded in each episode), so no two splits share an episode.
+    Splits are by init-state id (recorded in each episode), so no two splits share an episode;
+    the ``test`` split (the benchmark's init states) is never among them. ``tasks`` (task names)
+    keeps only those tasks; by default every task in the file.
     """
     from rcnf_gym.data.collect import DEMO_SPLITS
 
-    out = {name: HDF5WindowDataset(path, window, stride, splits=[name]) for name in DEMO_SPLITS}
+    if tasks is not None:
+        present = {a.get("task_name") for a in episode_index(path).values()}
+        missing = [t for t in tasks if t not in present]
+        if missing:
+            raise ValueError(f"{str(path)!r} has no episodes of tasks {missing}; it has {sorted(present)}")
+    out = {name: HDF5WindowDataset(path, window, stride, splits=[name], tasks=tasks) for name in DEMO_SPLITS}
     empty = [name for name, ds in out.items() if len(ds) == 0]
     if "train" in empty:
         raise ValueError(f"{str(path)!r} has no training windows (split 'train' is empty)")

@@ -155,24 +155,55 @@ class Detector(abc.ABC):
 
     def score_dataset(self, dataset: WindowDataset, batch_size: int = 256) -> tuple[np.ndarray, list[str]]:
         """Scores of every window in ``dataset`` and their task keys."""
+        scores, tasks, _ = self._score_windows(dataset, batch_size)
+        return scores, tasks
+
+    def _score_windows(
+        self, dataset: WindowDataset, batch_size: int
+    ) -> tuple[np.ndarray, list[str], list[str] | None]:
+        """Scores, task keys and (when the windows carry one) episode ids, in dataset order."""
         from rcnf_gym.data.windows import iter_batches
 
-        scores, tasks = [], []
+        scores, tasks, episodes = [], [], []
         for batch in iter_batches(dataset, batch_size):
             scores.append(self.score(batch))
             tasks += [self.resolve_task(k) for k in batch["task"]]
-        return (np.concatenate(scores) if scores else np.zeros(0)), tasks
+            if episodes is not None and "episode" in batch:
+                episodes += [str(e) for e in np.asarray(batch["episode"]).ravel()]
+            else:
+                episodes = None
+        return (np.concatenate(scores) if scores else np.zeros(0)), tasks, episodes
 
     def calibrate(
-        self, s1: WindowDataset, s2: WindowDataset, alpha: float = 0.05, batch_size: int = 256
+        self,
+        s1: WindowDataset,
+        s2: WindowDataset,
+        alpha: float = 0.05,
+        batch_size: int = 256,
+        level: str = "episode",
     ) -> dict[str, float]:
-        """Set ``self.thresholds`` to Upper_T = mu_T + Q_{1-alpha}(D_T) per task (see :mod:`.calibration`)."""
+        """Set ``self.thresholds`` to Upper_T = mu_T + Q_{1-alpha}(D_T) per task (see :mod:`.calibration`).
+
+        ``level="episode"`` (S2 windows must carry ``episode``) bounds the share of normal episodes
+        with any alarm by ``alpha``; ``level="window"`` the share of normal windows above threshold.
+        """
         from rcnf_gym.detectors.calibration import task_thresholds
 
+        if level not in ("episode", "window"):
+            raise ValueError(f"level={level!r}; expected 'episode' or 'window'")
         sc1, t1 = self.score_dataset(s1, batch_size)
-        sc2, t2 = self.score_dataset(s2, batch_size)
-        self.thresholds = task_thresholds(sc1, t1, sc2, t2, alpha=alpha)
-        self.calibration = {"alpha": float(alpha), "n_s1": len(sc1), "n_s2": len(sc2)}
+        sc2, t2, episodes = self._score_windows(s2, batch_size)
+        if level == "window":
+            episodes = None
+        elif episodes is None:
+            raise ValueError(
+                "level='episode' needs each S2 window's 'episode' id (HDF5WindowDataset and "
+                "ArrayWindowDataset.from_episodes give it); pass level='window' to calibrate per window"
+            )
+        self.thresholds = task_thresholds(sc1, t1, sc2, t2, alpha=alpha, episodes_s2=episodes)
+        self.calibration = {"alpha": float(alpha), "level": level, "n_s1": len(sc1), "n_s2": len(sc2)}
+        if episodes is not None:
+            self.calibration["n_s2_episodes"] = len(set(episodes))
         return dict(self.thresholds)
 
     def threshold(self, task: str) -> float:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from rcnf_gym.detectors.faildetect.config import FailDetectConfig
+from rcnf_gym.detectors.rcnf.cli import add_tasks_argument, task_names
 
 KINDS = ("faildetect", "mahalanobis", "knn")
 _FD = FailDetectConfig()
@@ -36,10 +37,17 @@ def add_train_baseline_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--kind", choices=KINDS, required=True, help="which detector")
     p.add_argument("--data", type=Path, required=True, help="HDF5 demonstrations file")
+    add_tasks_argument(p)
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<kind>)")
     p.add_argument("--window", type=int, default=_FD.window, help="frames per window T (default: 12)")
     p.add_argument("--stride", type=int, default=1, help="frames between consecutive windows (default: 1)")
     p.add_argument("--alpha", type=float, default=0.05, help="calibration level (default: 0.05)")
+    p.add_argument(
+        "--level",
+        choices=["episode", "window"],
+        default="episode",
+        help="what alpha bounds: normal episodes with any alarm (default) or normal windows (not faildetect)",
+    )
     p.add_argument("--no-calibrate", action="store_true", help="skip calibration on calib1/calib2")
     p.add_argument("--seed", type=int, default=0)
     fd = p.add_argument_group("faildetect")
@@ -83,7 +91,7 @@ def run_train_baseline(args: argparse.Namespace) -> int:
             f"error: no demonstrations file at {str(args.data)!r} (make one with `rcnf-gym collect`)"
         )
     out = args.out or Path("runs") / args.kind
-    splits = open_window_splits(args.data, args.window, args.stride)
+    splits = open_window_splits(args.data, args.window, args.stride, tasks=task_names(args.tasks))
     train, val = splits["train"], splits.get("val")
     det = build_detector(args, num_points=len(train[0]["points"][0]))
     print(f"training {args.kind} on {len(train)} windows of {len(train.tasks)} tasks -> {out}")
@@ -109,7 +117,7 @@ def run_train_baseline(args: argparse.Namespace) -> int:
     if args.no_calibrate:
         print("not calibrated (--no-calibrate)")
     elif all(len(splits.get(k, ())) for k in ("calib1", "calib2")):
-        det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
+        det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha, level=args.level)
         print(
             f"thresholds (alpha={args.alpha}{', max of each functional band' if args.kind == 'faildetect' else ''}):"
         )

@@ -17,7 +17,14 @@ from rcnf_gym.data.episodes import episode_index, iter_episodes
 def test_splits_partition_the_fifty_init_states():
     ids = sorted(i for ids in SPLITS.values() for i in ids)
     assert ids == list(range(50))
-    assert {split_of(j.init_state_id) for j in demo_jobs([5], 60)} == {"train", "val", "calib1", "calib2"}
+    assert [j.init_state_id for j in demo_jobs([5], 50)] == list(range(50))
+    demo_only = demo_jobs([5], 60, splits=["train", "val", "calib1", "calib2"])
+    assert {split_of(j.init_state_id) for j in demo_only} == {"train", "val", "calib1", "calib2"}
+
+
+def test_demo_jobs_reject_an_unknown_split():
+    with pytest.raises(ValueError, match="'holdout'"):
+        demo_jobs([5], 3, splits=["train", "holdout"])
 
 
 def test_demo_jobs_have_distinct_seeds_and_names():

@@ -121,3 +121,20 @@ def test_splits_never_share_an_episode(tmp_path):
         for b in names:
             if a != b:
                 assert not names[a] & names[b]
+
+
+def test_splits_leave_out_the_test_split_and_keep_only_the_tasks_asked_for(tmp_path):
+    path = tmp_path / "demos.h5"
+    eps = [
+        ("a_train", fake_episode(15, task="TASK_A", init_state_id=0, split="train")),
+        ("b_train", fake_episode(15, task="TASK_B", init_state_id=1, split="train")),
+        ("a_test", fake_episode(15, task="TASK_A", init_state_id=40, split="test")),
+    ]
+    write_episode_file(path, eps, {})
+    every = open_window_splits(path, window=12)
+    assert set(every["train"].episode_names) == {"a_train", "b_train"}
+    assert not any("a_test" in ds.episode_names for ds in every.values())
+    only_a = open_window_splits(path, window=12, tasks=["TASK_A"])
+    assert only_a["train"].episode_names == ["a_train"] and only_a["train"].tasks == ["TASK_A"]
+    with pytest.raises(ValueError, match=r"no episodes of tasks \['TASK_C'\]"):
+        open_window_splits(path, window=12, tasks=["TASK_C"])

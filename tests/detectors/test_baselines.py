@@ -60,6 +60,23 @@ def test_interface_and_behaviour(cls, splits):
     assert set(th) == {"task_right", "task_up"} and det.threshold("task_up") == th["task_up"]
 
 
+def test_calibrate_per_episode_or_per_window(splits):
+    from rcnf_gym.detectors.calibration import task_thresholds
+
+    det = MahalanobisDetector().fit(splits["train"])
+    s1, s2 = splits["calib1"], splits["calib2"]
+    sc1, t1 = det.score_dataset(s1)
+    sc2, t2 = det.score_dataset(s2)
+    by_episode = det.calibrate(s1, s2, alpha=0.25)
+    assert det.calibration["level"] == "episode" and det.calibration["n_s2_episodes"] == len(set(s2.episode))
+    assert by_episode == task_thresholds(sc1, t1, sc2, t2, alpha=0.25, episodes_s2=s2.episode)
+    by_window = det.calibrate(s1, s2, alpha=0.25, level="window")
+    assert by_window == task_thresholds(sc1, t1, sc2, t2, alpha=0.25)
+    assert all(by_window[k] < by_episode[k] for k in by_window)
+    with pytest.raises(ValueError, match="level='frame'; expected 'episode' or 'window'"):
+        det.calibrate(s1, s2, level="frame")
+
+
 @pytest.mark.parametrize("cls", KINDS)
 def test_save_load_is_exact_and_errors_are_clear(cls, splits, tmp_path):
     det = cls().fit(splits["train"])
@@ -146,8 +163,8 @@ def demos(monkeypatch, splits, tmp_path):
     """A stand-in for rcnf_gym.data.demos whose open_window_splits records its arguments."""
     calls = []
 
-    def open_window_splits(path, window, stride):
-        calls.append((str(path), window, stride))
+    def open_window_splits(path, window, stride, tasks=None):
+        calls.append((str(path), window, stride, tasks))
         return {k: v for k, v in splits.items() if k != "test"}
 
     module = types.ModuleType("rcnf_gym.data.demos")
@@ -169,7 +186,7 @@ def test_train_baseline_command(kind, demos, tmp_path, capsys, one_thread):
             "--no-progress", "--alpha", "0.25"]  # fmt: skip
     args = parser.parse_args(argv)
     assert args.func(args) == 0
-    assert calls == [(str(data), 6, 1)]
+    assert calls == [(str(data), 6, 1, None)]
     det = load(out / "model.pt")
     assert det.kind == kind and set(det.thresholds) == {"task_right", "task_up"}
     assert det.calibration["alpha"] == 0.25

@@ -45,3 +45,32 @@ def test_every_task_needs_both_splits():
         task_thresholds([1.0, 2.0], ["a"], [1.0], ["a"])
     with pytest.raises(ValueError, match="finite"):
         conformal_quantile([1.0, np.nan], 0.5)
+
+
+def test_per_episode_deviations_are_each_episodes_largest():
+    s1, t1 = [0.0, 2.0], ["a", "a"]  # mu = 1
+    s2 = [1.5, 4.0, 0.0, 2.0, 3.0, 1.0]
+    e2 = [0, 0, 1, 1, 2, 2]  # episode maxima 4, 2, 3 -> deviations 3, 1, 2
+    # alpha 0.5: ceil(4 * 0.5) = 2nd smallest of 1, 2, 3 = 2 -> 3
+    assert task_thresholds(s1, t1, s2, ["a"] * 6, alpha=0.5, episodes_s2=e2) == {"a": 3.0}
+    # per window the six deviations 0.5, 3, -1, 1, 2, 0: ceil(7 * 0.5) = 4th = 1 -> 2
+    assert task_thresholds(s1, t1, s2, ["a"] * 6, alpha=0.5) == {"a": 2.0}
+    with pytest.raises(ValueError, match="one episode id per S2 score"):
+        task_thresholds(s1, t1, s2, ["a"] * 6, episodes_s2=[0, 1])
+
+
+def test_episode_level_bounds_normal_episodes_with_an_alarm():
+    """With 300 frames an episode, a window-level threshold alarms on nearly every normal episode."""
+    rng = np.random.default_rng(0)
+    frames, alpha = 300, 0.05
+    s1 = rng.normal(size=(20, frames))
+    s2 = rng.normal(size=(39, frames))  # ceil(40 * 0.95) = 38th of 39 episode maxima
+    fresh = rng.normal(size=(400, frames))
+    t1, t2 = ["a"] * s1.size, ["a"] * s2.size
+    ids = np.repeat(np.arange(39), frames)
+    per_episode = task_thresholds(s1.ravel(), t1, s2.ravel(), t2, alpha, episodes_s2=ids)["a"]
+    per_window = task_thresholds(s1.ravel(), t1, s2.ravel(), t2, alpha)["a"]
+    alarmed = lambda th: float(np.mean((fresh > th).any(axis=1)))  # noqa: E731
+    assert alarmed(per_episode) <= 2 * alpha
+    assert alarmed(per_window) > 0.99
+    assert np.mean(fresh > per_window) == pytest.approx(alpha, abs=0.01)

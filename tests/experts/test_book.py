@@ -6,66 +6,23 @@ sweeps over the 50 init states are ``slow``.
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
+from expert_rollouts import assert_sweep_succeeds, collapse, first_and_prefix
 
 from rcnf_gym.envs.tasks import ALL_TASKS
 from rcnf_gym.experts import make_expert
 from rcnf_gym.experts.base import PHASES
 
 TASKS = (5, 10, 11, 12)  # back, left, front, right
-IDLE_STEPS = 10
 MAX_EXPERT_STEPS = 400
 PREFIX = 120
 EXPECTED_PHASES = ["approach", "grasp", "lift", "transport", "place", "release", "retreat"]
 
 
-def run_episode(env, task: int, init_state_id: int, seed: int, max_steps: int | None = None) -> dict:
-    """Run the expert to its end (or ``max_steps``), then idle; what the tests check."""
-    obs, info = env.reset(seed=seed, options={"init_state_id": init_state_id})
-    expert = make_expert(ALL_TASKS[task].name, seed=seed)
-    actions, phases, objects = [], [], []
-    limit = 520 if max_steps is None else max_steps
-    while len(actions) < limit:
-        action = expert(obs, info)
-        if expert.done:
-            break
-        actions.append(action)
-        phases.append(expert.phase)
-        objects.append(expert.current_object)
-        obs, _, _, _, info = env.step(action)
-    steps = len(actions)
-    if max_steps is None:
-        for _ in range(IDLE_STEPS):
-            obs, _, _, _, info = env.step(expert(obs, info))
-    return {
-        "success": bool(info["is_success"]),
-        "steps": steps,
-        "done": expert.done,
-        "actions": np.array(actions),
-        "phases": phases,
-        "objects": objects,
-    }
-
-
-def make_env(task: int):
-    from rcnf_gym.envs.libero_env import LiberoEnv
-
-    return LiberoEnv(task=ALL_TASKS[task].name, terminate_on_success=False)
-
-
 @pytest.fixture(scope="module", params=TASKS, ids=[f"task{t}" for t in TASKS])
 def episode(request):
-    task = request.param
-    env = make_env(task)
-    try:
-        full = run_episode(env, task, init_state_id=0, seed=0)
-        again = run_episode(env, task, init_state_id=0, seed=0, max_steps=PREFIX)
-    finally:
-        env.close()
-    return task, full, again
+    return (request.param, *first_and_prefix(request.param, PREFIX))
 
 
 def test_expert_solves_the_task_and_ends_in_time(episode):
@@ -77,7 +34,7 @@ def test_expert_solves_the_task_and_ends_in_time(episode):
 def test_phases_follow_the_plan(episode):
     _, ep, _ = episode
     assert set(ep["phases"]) <= set(PHASES)
-    assert [k for k, _ in itertools.groupby(ep["phases"])] == EXPECTED_PHASES
+    assert collapse(ep["phases"]) == EXPECTED_PHASES
     handled = {
         o for o, p in zip(ep["objects"], ep["phases"], strict=True) if p in ("grasp", "transport", "place")
     }
@@ -104,11 +61,4 @@ def test_params_are_seeded_and_the_variants_resolve():
 @pytest.mark.slow
 @pytest.mark.parametrize("task", TASKS, ids=[f"task{t}" for t in TASKS])
 def test_success_rate_over_all_init_states(task):
-    env = make_env(task)
-    try:
-        results = {i: run_episode(env, task, init_state_id=i, seed=i) for i in range(50)}
-    finally:
-        env.close()
-    failed = {i: r["steps"] for i, r in results.items() if not (r["success"] and r["done"])}
-    assert len(failed) <= 1, f"task {task}: failed init states (steps) {failed}"
-    assert max(r["steps"] for r in results.values()) <= MAX_EXPERT_STEPS
+    assert_sweep_succeeds(task, MAX_EXPERT_STEPS)

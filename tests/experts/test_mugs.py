@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from expert_rollouts import IDLE_STEPS, assert_sweep_succeeds, collapse, make_task_env, run_episode
 
 from rcnf_gym.experts import make_expert
 
-MAX_STEPS, IDLE_STEPS = 520, 10
+MAX_STEPS = 520
 MUG_TASKS = (4, 6)
 EXPECTED_PHASES = [
     "approach", "grasp", "lift", "transport", "place", "release", "retreat",
@@ -18,61 +19,26 @@ GRASPED = {4: ["porcelain_mug_1", "white_yellow_mug_1"], 6: ["chocolate_pudding_
 @pytest.fixture(scope="module", params=MUG_TASKS)
 def task_env(request):
     """One scene at a time (each costs ~2 GB): pytest finishes one task's tests before the next."""
-    from rcnf_gym.envs.libero_env import LiberoEnv
-
-    env = LiberoEnv(task=request.param, terminate_on_success=False)
+    env = make_task_env(request.param)
     yield request.param, env
     env.close()
 
 
-def run_episode(env, task: int, init_state: int, seed: int, max_steps: int = MAX_STEPS) -> dict:
-    """Roll the expert out; success is LIBERO's predicate ``IDLE_STEPS`` steps after the expert is done."""
-    expert = make_expert(task, seed=seed)
-    obs, info = env.reset(seed=seed, options={"init_state_id": init_state})
-    actions, phases, objects, done_at = [], [], [], None
-    for step in range(max_steps):
-        action = expert(obs, info)
-        actions.append(np.asarray(action).copy())
-        phases.append(expert.phase)
-        objects.append((expert.phase, expert.current_object))
-        obs, _, _, _, info = env.step(action)
-        if expert.done and done_at is None:
-            done_at = step + 1
-        if done_at is not None and step + 1 >= done_at + IDLE_STEPS:
-            break
-    success = bool(info["is_success"]) and done_at is not None
-    return {
-        "success": success,
-        "length": done_at,
-        "actions": np.array(actions),
-        "phases": phases,
-        "objects": objects,
-    }
-
-
-def compress(labels: list[str]) -> list[str]:
-    return [p for k, p in enumerate(labels) if k == 0 or labels[k - 1] != p]
-
-
 def test_solves_the_task_from_init_state_0(task_env):
     task, env = task_env
-    result = run_episode(env, task, init_state=0, seed=0)
+    result = run_episode(env, task, init_state_id=0, seed=0)
     assert result["success"], f"task {task}: LIBERO's predicate false after release and retreat"
-    assert result["length"] < MAX_STEPS - IDLE_STEPS
-    assert compress(result["phases"]) == [*EXPECTED_PHASES, "done"]
-    grasped = [obj for phase, obj in compress_pairs(result["objects"]) if phase == "grasp"]
-    assert grasped == GRASPED[task]
-
-
-def compress_pairs(pairs: list[tuple[str, str | None]]) -> list[tuple[str, str | None]]:
-    return [p for k, p in enumerate(pairs) if k == 0 or pairs[k - 1] != p]
+    assert result["steps"] < MAX_STEPS - IDLE_STEPS
+    assert collapse(result["phases"]) == EXPECTED_PHASES
+    pairs = collapse(list(zip(result["phases"], result["objects"], strict=True)))
+    assert [obj for phase, obj in pairs if phase == "grasp"] == GRASPED[task]
 
 
 def test_same_seed_same_actions(task_env):
     task, env = task_env
-    first = run_episode(env, task, init_state=1, seed=7, max_steps=90)["actions"]
-    second = run_episode(env, task, init_state=1, seed=7, max_steps=90)["actions"]
-    other = run_episode(env, task, init_state=1, seed=8, max_steps=90)["actions"]
+    first = run_episode(env, task, init_state_id=1, seed=7, max_steps=90)["actions"]
+    second = run_episode(env, task, init_state_id=1, seed=7, max_steps=90)["actions"]
+    other = run_episode(env, task, init_state_id=1, seed=8, max_steps=90)["actions"]
     np.testing.assert_array_equal(first, second)
     assert first.shape != other.shape or not np.array_equal(first, other)
 
@@ -152,14 +118,4 @@ def test_restart_skips_the_object_already_in_place(task_env):
 @pytest.mark.slow
 @pytest.mark.parametrize("task", MUG_TASKS)
 def test_sweep_over_init_states_0_to_49(task):
-    from rcnf_gym.envs.libero_env import LiberoEnv
-
-    env = LiberoEnv(task=task, terminate_on_success=False)
-    try:
-        results = {i: run_episode(env, task, init_state=i, seed=i) for i in range(50)}
-    finally:
-        env.close()
-    failures = [i for i, r in results.items() if not r["success"]]
-    assert len(failures) <= 1, (
-        f"task {task}: success {1 - len(failures) / 50:.0%}, failed init states {failures}"
-    )
+    assert_sweep_succeeds(task, MAX_STEPS - IDLE_STEPS)

@@ -127,12 +127,19 @@ class FailDetectDetector(Detector):
         alpha: float = 0.05,
         batch_size: int = 256,
         min_support: float = 0.5,
+        level: str = "episode",
     ) -> dict[str, float]:
         """Fit one functional band per task (centre and shape on ``s1``, width on ``s2``).
+
+        The band bounds whole normal trajectories (``level="episode"``, the only level it has).
 
         Sets ``self.thresholds`` to each band's maximum (see the module docs) and returns them;
         the bands themselves go to ``self.calibration["bands"]`` (saved with the detector).
         """
+        if level != "episode":
+            raise ValueError(
+                f"level={level!r}: FailDetect's functional band is per episode; expected 'episode'"
+            )
         c1, c2 = self.score_episodes(s1, batch_size), self.score_episodes(s2, batch_size)
         self._bands = task_bands(c1, c2, alpha=alpha, min_support=min_support)
         self.thresholds = {task: float(band.upper.max()) for task, band in self._bands.items()}

@@ -36,6 +36,7 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         "Writes OUT/last.pt every epoch (resume with --resume), OUT/model.pt, OUT/history.json, OUT/loss.png.",
     )
     p.add_argument("--data", type=Path, required=True, help="HDF5 demonstrations file")
+    add_tasks_argument(p)
     p.add_argument("--out", type=Path, default=Path("runs/rcnf"), help="output folder (default: runs/rcnf)")
     p.add_argument("--window", type=int, default=_DEFAULTS.window, help="frames per window T (default: 12)")
     p.add_argument("--stride", type=int, default=1, help="frames between consecutive windows (default: 1)")
@@ -59,6 +60,12 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--alpha", type=float, default=0.05, help="calibration level after training (default: 0.05)"
     )
     p.add_argument("--no-calibrate", action="store_true", help="skip calibration on calib1/calib2")
+    p.add_argument(
+        "--level",
+        choices=["episode", "window"],
+        default="episode",
+        help="what alpha bounds: normal episodes with any alarm (default) or normal windows above threshold",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
     return p
@@ -77,21 +84,51 @@ def add_calibrate_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stride", type=int, default=1)
     p.add_argument("--alpha", type=float, default=0.05)
     p.add_argument("--out", type=Path, default=None, help="where to write (default: overwrite --model)")
+    p.add_argument(
+        "--level",
+        choices=["episode", "window"],
+        default="episode",
+        help="what alpha bounds: normal episodes with any alarm (default) or normal windows above threshold",
+    )
     p.set_defaults(func=run_calibrate)
     return p
 
 
-def _splits(path: Path, window: int, stride: int) -> Mapping[str, Any]:
+def add_tasks_argument(p: argparse.ArgumentParser) -> None:
+    """``--tasks``: which tasks of the demonstrations file to train on (default: all it has)."""
+    p.add_argument(
+        "--tasks",
+        default=None,
+        help="tasks to train on: 'all' (LIBERO-10), 'all+variants', or indices/names, comma-separated "
+        "(default: every task in --data)",
+    )
+
+
+def task_names(spec: str | None) -> list[str] | None:
+    """The task names of a ``--tasks`` value (``None``: every task in the file).
+
+    >>> [name.split("_")[0] for name in task_names("5,2")]
+    ['STUDY', 'KITCHEN']
+    """
+    if spec is None:
+        return None
+    from rcnf_gym.data.collect import parse_tasks
+    from rcnf_gym.envs.tasks import ALL_TASKS
+
+    return [ALL_TASKS[i].name for i in parse_tasks(spec)]
+
+
+def _splits(path: Path, window: int, stride: int, tasks: list[str] | None = None) -> Mapping[str, Any]:
     from rcnf_gym.data.demos import open_window_splits
 
     if not path.is_file():
         raise SystemExit(f"error: no demonstrations file at {str(path)!r} (make one with `rcnf-gym collect`)")
-    return open_window_splits(path, window, stride)
+    return open_window_splits(path, window, stride, tasks=tasks)
 
 
 def _print_thresholds(det: Any) -> None:
-    alpha = det.calibration.get("alpha")
-    print(f"thresholds (alpha={alpha}):")
+    alpha, level = det.calibration.get("alpha"), det.calibration.get("level", "window")
+    print(f"thresholds (alpha={alpha}, per {level}):")
     for key, value in sorted(det.thresholds.items()):
         print(f"  {value:10.4f}  {key}")
 
@@ -99,7 +136,7 @@ def _print_thresholds(det: Any) -> None:
 def run_train(args: argparse.Namespace) -> int:
     from rcnf_gym.detectors.rcnf.detector import RCNFDetector
 
-    splits = _splits(args.data, args.window, args.stride)
+    splits = _splits(args.data, args.window, args.stride, task_names(args.tasks))
     train, val = splits["train"], splits.get("val")
     num_points = len(train[0]["points"][0])  # N is set by the data (the env's points per window)
     cfg = RCNFConfig.ablation(
@@ -128,7 +165,7 @@ def run_train(args: argparse.Namespace) -> int:
     )
     if not args.no_calibrate:
         if all(len(splits.get(k, ())) for k in ("calib1", "calib2")):
-            det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
+            det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha, level=args.level)
             det.save(args.out / "model.pt")
             _print_thresholds(det)
         else:
@@ -142,11 +179,11 @@ def run_calibrate(args: argparse.Namespace) -> int:
 
     det = load(args.model)
     window = getattr(getattr(det, "config", None), "window", _DEFAULTS.window)
-    splits = _splits(args.data, window, args.stride)
+    splits = _splits(args.data, window, args.stride, getattr(det, "tasks", None))
     empty = [k for k in ("calib1", "calib2") if not len(splits.get(k, ()))]
     if empty:
         raise SystemExit(f"error: {str(args.data)!r} has no windows in split(s) {empty}: cannot calibrate")
-    det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha)
+    det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha, level=args.level)
     out = det.save(args.out or args.model)
     _print_thresholds(det)
     print(f"wrote {out}")

@@ -27,8 +27,8 @@ def demos(monkeypatch, toy_windows, tmp_path):
     """A fake demos module: open_window_splits returns toy splits and records its arguments."""
     calls = []
 
-    def open_window_splits(path, window, stride):
-        calls.append((str(path), window, stride))
+    def open_window_splits(path, window, stride, tasks=None):
+        calls.append((str(path), window, stride, tasks))
         return {
             "train": toy_windows(window=window, n_episodes=2, seed=0),
             "val": toy_windows(window=window, n_episodes=1, seed=1),
@@ -52,16 +52,16 @@ def test_train_then_calibrate(parser, demos, tmp_path, capsys):
          "--hidden", "8", "--flow-steps", "1", "--batch-size", "32", "--no-progress"]
     )  # fmt: skip
     assert args.func(args) == 0
-    assert calls == [(str(data), 6, 1)]
+    assert calls == [(str(data), 6, 1, None)]
     det = load(out / "model.pt")
     assert det.config.window == 6 and len(det.history) == 2
     assert set(det.thresholds) == {"task_right", "task_up"} and det.calibration["alpha"] == 0.05
-    assert "thresholds (alpha=0.05)" in capsys.readouterr().out
+    assert "thresholds (alpha=0.05, per episode)" in capsys.readouterr().out
 
     args = parser.parse_args(["calibrate", "--model", str(out / "model.pt"), "--data", str(data), "--alpha", "0.2",
                               "--out", str(tmp_path / "cal.pt"), "--stride", "2"])  # fmt: skip
     assert args.func(args) == 0
-    assert calls[-1] == (str(data), 6, 2)  # the window comes from the model
+    assert calls[-1] == (str(data), 6, 2, ["task_right", "task_up"])  # window and tasks: the model's
     recal = load(tmp_path / "cal.pt")
     assert recal.calibration["alpha"] == 0.2
     for key in det.thresholds:
