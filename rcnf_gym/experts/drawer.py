@@ -29,7 +29,9 @@ MIDDLE_REGION = "white_cabinet_1_middle_region"
 FRONT_FROM_REGION_Y = -0.0804
 CABINET_X_FROM_REGION_X = -0.0033
 
-RIM_GRASP = np.array([-0.047, 0.0, 0.040])  # grip site relative to the bowl origin (its bottom)
+# grip site relative to the bowl origin (its bottom): 3 cm up, so the pads cover most of the 5 cm
+# wall; at 4 cm (1 cm below the rim) the wall slid out of the pinch within ~40 steps on 4 of 50 seeds
+RIM_GRASP = np.array([-0.047, 0.0, 0.030])
 RELEASE_INTO_DRAWER = 0.077  # bowl centre this far behind the drawer front
 # The bowl (5 cm tall, 10.7 cm wide) must pass between the drawer's front wall (top 0.982) and the
 # middle drawer's handle (y >= 0.189, z 1.007..1.024): it goes down at this y, under the handle,
