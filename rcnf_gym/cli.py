@@ -64,6 +64,21 @@ def _build_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stats(args: argparse.Namespace) -> int:
+    """Expert success per task and, for a benchmark file, the anomaly statistics (markdown)."""
+    from rcnf_gym.data.stats import file_report, plot_t_anomaly
+
+    report = file_report(args.file, by_task=args.by_task)
+    print(report)
+    if args.md:
+        Path(args.md).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.md).write_text(report)
+        print(f"wrote {args.md}")
+    if args.plot:
+        print(f"plot: {plot_t_anomaly(args.file, args.plot)}")
+    return 0
+
+
 def _show_episode(args: argparse.Namespace) -> int:
     """Plot one episode (object heights, gripper, phase, label) and optionally save rendered frames."""
     from rcnf_gym.eval.episode_plot import (
@@ -164,6 +179,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=8)
     p.add_argument("--workers", type=int, default=2)
     p.set_defaults(func=_demo)
+
+    p = sub.add_parser("stats", help=_stats.__doc__)
+    p.add_argument("file", help="a demonstrations or benchmark HDF5 file")
+    p.add_argument("--by-task", action="store_true", help="also break the anomaly table down by task")
+    p.add_argument("--md", default=None, help="also write the report to this markdown file")
+    p.add_argument("--plot", default=None, help="save a t_anomaly histogram (PNG) here")
+    p.set_defaults(func=_stats)
 
     p = sub.add_parser("show-episode", help=_show_episode.__doc__)
     p.add_argument("file")

@@ -14,6 +14,7 @@ MODULES = [
     "rcnf_gym.data.episodes",
     "rcnf_gym.data.collect",
     "rcnf_gym.data.benchmark",
+    "rcnf_gym.data.stats",
     "rcnf_gym.eval.metrics",
     "rcnf_gym.eval.offline",
     "rcnf_gym.eval.evaluate",

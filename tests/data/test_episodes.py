@@ -1,6 +1,7 @@
 import h5py
 import numpy as np
 import pytest
+from fake_episodes import fake_episode
 
 from rcnf_gym.data.demos import HDF5WindowDataset, open_window_splits
 from rcnf_gym.data.episodes import (
@@ -11,30 +12,6 @@ from rcnf_gym.data.episodes import (
     iter_episodes,
     write_episode_file,
 )
-
-
-def fake_episode(length, task="TASK_A", init_state_id=0, seed=0, split="train", rng=None):
-    rng = rng or np.random.default_rng(seed)
-    return {
-        "actions": rng.uniform(-1, 1, (length, 7)).astype(np.float32),
-        "robot_state": rng.normal(size=(length, 16)).astype(np.float32),
-        "points": rng.uniform(-1, 1, (length, 64, 2)).astype(np.float32),
-        "object_poses": rng.normal(size=(length, 2, 7)),
-        "object_names": ["book", "caddy"],
-        "phase": ["approach"] * (length // 2) + ["grasp"] * (length - length // 2),
-        "is_success": np.arange(length) > length - 3,
-        "attrs": {
-            "task_index": 5,
-            "task_name": task,
-            "prompt": f"prompt of {task}",
-            "init_state_id": init_state_id,
-            "seed": seed,
-            "split": split,
-            "success": True,
-            "reason": "",
-            "expert_params": {"speed": 0.8, "approach_offset": [0.0, 0.001, -0.002]},
-        },
-    }
 
 
 def test_round_trip_keeps_every_field(tmp_path):
