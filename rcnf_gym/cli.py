@@ -102,10 +102,26 @@ def _show_episode(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    """Score a benchmark file with each detector; print and write Table 1/2, per-episode stats, plots."""
-    from rcnf_gym.eval.evaluate import evaluate
+    """Score a benchmark file (or, with --live, live rollouts) with each detector; print and write
+    Table 1/2, per-episode stats, plots."""
+    if args.live:
+        from rcnf_gym.data.collect import parse_tasks
+        from rcnf_gym.eval.live import evaluate_live
 
-    evaluate(args.benchmark, args.detectors, args.out)
+        env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
+        evaluate_live(
+            args.detectors,
+            args.out,
+            tasks=parse_tasks(args.tasks),
+            episodes=args.episodes,
+            num_envs=args.num_envs,
+            max_steps=args.max_steps,
+            env_kwargs=env_kwargs,
+        )
+    else:
+        from rcnf_gym.eval.evaluate import evaluate
+
+        evaluate(args.benchmark, args.detectors, args.out)
     print((Path(args.out) / "results.md").read_text())
     print(f"plots and results.json in {args.out}")
     return 0
@@ -172,6 +188,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--detectors", nargs="+", required=True, help="run directories (with model.pt) or checkpoint files"
     )
     p.add_argument("--out", default="runs/eval")
+    live = p.add_argument_group(
+        "live", "--live: roll the build-benchmark jobs out in a vector env instead of reading --benchmark"
+    )
+    live.add_argument("--live", action="store_true", help="evaluate on live rollouts (scripted experts)")
+    live.add_argument("--num-envs", type=int, default=2, help="sub-envs per task (AsyncVectorEnv, spawned)")
+    live.add_argument("--tasks", default="all", help="as build-benchmark: 'all' or indices/names")
+    live.add_argument("--episodes", type=int, default=10, help="as build-benchmark: per task and anomaly")
+    live.add_argument("--max-steps", type=int, default=520, help="actions per episode at most")
+    live.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
+    live.add_argument("--num-points", type=int, default=64)
     p.set_defaults(func=_evaluate)
 
     p = sub.add_parser("demo", help=_demo.__doc__)

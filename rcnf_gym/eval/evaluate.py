@@ -6,7 +6,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from rcnf_gym.eval.metrics import EpisodeScores, summarize
@@ -23,32 +23,37 @@ def checkpoint_path(path: str | Path) -> Path:
     return path / "model.pt" if path.suffix != ".pt" else path
 
 
-def evaluate(
-    benchmark: str | Path, detectors: Sequence[str | Path], out_dir: str | Path, progress: bool = True
+def detector_name(path: str | Path) -> str:
+    """The name a detector goes by in the tables: its run directory, or the checkpoint's stem."""
+    ckpt = checkpoint_path(path)
+    return ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
+
+
+def is_rcnf(detector) -> bool:
+    """Whether a detector is an RC-NF variant (they make up the Table 2 ablation layout)."""
+    return (
+        getattr(getattr(detector, "config", None), "kind", None) == "rcnf"
+        or type(detector).__name__ == "RCNFDetector"
+    )
+
+
+def write_evaluation(
+    scored: Mapping[str, Sequence[EpisodeScores]],
+    warmups: Mapping[str, int],
+    out_dir: str | Path,
+    ablations: Sequence[str] = (),
 ) -> dict:
-    """Score the benchmark with each detector; write tables, JSON and plots to ``out_dir``."""
-    from tqdm import tqdm
+    """Metrics, tables, JSON and plots of scored episodes, per detector; the offline and the live
+    evaluation both end here, so their output files have one layout.
 
-    from rcnf_gym.detectors import load
-
+    ``warmups``: the frames before each detector's window is full (T - 1), left out of alarms.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    results, scored, ablations = {}, {}, []
-    for path in detectors:
-        ckpt = checkpoint_path(path)
-        name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
-        detector = load(ckpt)
-        episodes: list[EpisodeScores] = list(
-            tqdm(score_benchmark(detector, benchmark), desc=f"score {name}", unit="ep", disable=not progress)
-        )
-        warmup = detector_window(detector) - 1
+    results = {}
+    for name, episodes in scored.items():
+        warmup = warmups[name]
         results[name] = summarize(episodes, warmup)
-        scored[name] = episodes
-        if (
-            getattr(getattr(detector, "config", None), "kind", None) == "rcnf"
-            or type(detector).__name__ == "RCNFDetector"
-        ):
-            ablations.append(name)
         book = [e for e in episodes if e.task == BOOK_TASK_NAME]
         picks = [
             e
@@ -61,3 +66,24 @@ def evaluate(
         plot_roc_pr(scored, out / "roc_pr.png")
     write_report(results, out, ablations=ablations if len(ablations) > 1 else ())
     return results
+
+
+def evaluate(
+    benchmark: str | Path, detectors: Sequence[str | Path], out_dir: str | Path, progress: bool = True
+) -> dict:
+    """Score the benchmark with each detector; write tables, JSON and plots to ``out_dir``."""
+    from tqdm import tqdm
+
+    from rcnf_gym.detectors import load
+
+    scored, warmups, ablations = {}, {}, []
+    for path in detectors:  # one detector in memory at a time
+        name = detector_name(path)
+        detector = load(checkpoint_path(path))
+        scored[name] = list(
+            tqdm(score_benchmark(detector, benchmark), desc=f"score {name}", unit="ep", disable=not progress)
+        )
+        warmups[name] = detector_window(detector) - 1
+        if is_rcnf(detector):
+            ablations.append(name)
+    return write_evaluation(scored, warmups, out_dir, ablations)

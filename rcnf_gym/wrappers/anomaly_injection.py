@@ -12,11 +12,19 @@ Frames are counted from the reset's observation (frame 0). The anomaly starts ac
 action taken at some frame ``k``; the first frame it affects, ``k + 1``, is ``t_anomaly``, and the
 label of frame ``t`` is 1 exactly when ``t >= t_anomaly``.
 
+``anomaly=None`` (or ``""``) gives normal episodes with the same info keys (label 0,
+``anomaly_type`` ``""``). The reset option ``{"anomaly": name | Anomaly | None, "anomaly_kwargs":
+{...}}`` switches the anomaly from that episode on (the previous one is undone first), so one
+sub-env of a vector env can run a different anomaly, or none, in every episode.
+
 >>> import gymnasium as gym, rcnf_gym
 >>> env = gym.make("LiberoAnomaly-Slippage-v0", task=5)  # doctest: +SKIP
 >>> obs, info = env.reset(seed=0)  # doctest: +SKIP
 >>> info["anomaly_label"], info["t_anomaly"]  # doctest: +SKIP
 (0, -1)
+>>> obs, info = env.reset(seed=1, options={"anomaly": None})  # doctest: +SKIP
+>>> info["anomaly_type"]  # doctest: +SKIP
+''
 """
 
 from __future__ import annotations
@@ -28,14 +36,48 @@ import numpy as np
 
 from rcnf_gym.wrappers.anomalies import Anomaly, make_anomaly
 
+RESET_OPTIONS = ("anomaly", "anomaly_kwargs")
+
+
+class NoAnomaly(Anomaly):
+    """The anomaly of a normal episode: never triggers, draws nothing, changes nothing."""
+
+    name = ""
+
+    def reset(self, env, np_random: np.random.Generator) -> None:
+        self.delay, self.target = 0, None
+
+    def triggered(self, env, obs: dict, info: dict, action: np.ndarray) -> bool:
+        return False
+
+    def params(self) -> dict[str, Any]:
+        return {}
+
+
+def build_anomaly(anomaly: str | Anomaly | None, **kwargs: Any) -> Anomaly:
+    """:func:`make_anomaly`, plus ``None`` or ``""`` for :class:`NoAnomaly` (a normal episode).
+
+    >>> build_anomaly(None).name, build_anomaly("slippage", delay=(0, 3)).delay_window
+    ('', (0, 3))
+    """
+    if anomaly is None or anomaly == "":
+        if kwargs:
+            raise ValueError(f"anomaly kwargs {sorted(kwargs)} given for no anomaly (anomaly={anomaly!r})")
+        return NoAnomaly()
+    return make_anomaly(anomaly, **kwargs)
+
 
 class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Inject ``anomaly`` (a name or an :class:`Anomaly`) once per episode."""
+    """Inject ``anomaly`` (a name, an :class:`Anomaly`, or None for none) once per episode.
 
-    def __init__(self, env: gym.Env, anomaly: str | Anomaly, **anomaly_kwargs: Any) -> None:
+    Reset options (popped before the inner env sees them): ``anomaly`` switches the anomaly from
+    this episode on, ``anomaly_kwargs`` are its arguments (only together with ``anomaly``).
+    """
+
+    def __init__(self, env: gym.Env, anomaly: str | Anomaly | None, **anomaly_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, anomaly=anomaly, **anomaly_kwargs)
         gym.Wrapper.__init__(self, env)
-        self.anomaly = make_anomaly(anomaly, **anomaly_kwargs)
+        self.anomaly = build_anomaly(anomaly, **anomaly_kwargs)
         self.t = 0
         self.t_trigger = -1
         self.t_anomaly = -1
@@ -48,7 +90,18 @@ class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self.anomaly.undo(self.env)
-        obs, info = self.env.reset(seed=seed, options=options)
+        options = dict(options or {})
+        if "anomaly" in options:
+            kwargs = options.pop("anomaly_kwargs", None) or {}
+            if not isinstance(kwargs, dict):
+                raise ValueError(f"reset option anomaly_kwargs={kwargs!r}; expected a dict")
+            self.anomaly = build_anomaly(options.pop("anomaly"), **kwargs)
+        elif "anomaly_kwargs" in options:
+            raise ValueError(
+                f"reset option anomaly_kwargs={options['anomaly_kwargs']!r} without 'anomaly'; "
+                "expected both, e.g. {'anomaly': 'slippage', 'anomaly_kwargs': {'delay': (0, 5)}}"
+            )
+        obs, info = self.env.reset(seed=seed, options=options or None)
         self.anomaly.reset(self.env, self.np_random)
         self.t, self.t_trigger, self.t_anomaly = 0, -1, -1
         self._last_obs, self._last_info = obs, info
@@ -71,6 +124,10 @@ class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._last_obs, self._last_info = obs, info
         return obs, reward, terminated, truncated, self._label(info)
 
+    def anomaly_params(self) -> dict[str, Any]:
+        """This episode's anomaly parameters (``{}`` for a normal episode), as benchmark files record them."""
+        return dict(self.anomaly.params())
+
     def close(self) -> None:
         self.anomaly.undo(self.env)
         super().close()
@@ -80,14 +137,16 @@ class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         info["anomaly_label"] = int(self.t_anomaly >= 0 and self.t >= self.t_anomaly)
         info["anomaly_type"] = self.anomaly.name
         info["t_anomaly"] = int(self.t_anomaly)
-        info["anomaly_active"] = bool(self.anomaly_active)
+        # an anomaly that ends by itself (a transient one) says so through its ``active``
+        info["anomaly_active"] = bool(self.anomaly_active and getattr(self.anomaly, "active", True))
         return info
 
 
 def make_anomaly_env(
-    anomaly: str | Anomaly = "slippage", anomaly_kwargs: dict | None = None, **env_kwargs: Any
+    anomaly: str | Anomaly | None = "slippage", anomaly_kwargs: dict | None = None, **env_kwargs: Any
 ) -> AnomalyInjectionWrapper:
-    """Entry point of the ``LiberoAnomaly-*`` ids: a LiberoEnv (same kwargs as ``Libero10-v0``) with an anomaly."""
+    """Entry point of the ``LiberoAnomaly-*`` ids: a LiberoEnv (same kwargs as ``Libero10-v0``) with an
+    anomaly (``None``: normal episodes until a reset option picks one)."""
     from rcnf_gym.envs.libero_env import LiberoEnv
 
     return AnomalyInjectionWrapper(LiberoEnv(**env_kwargs), anomaly, **(anomaly_kwargs or {}))

@@ -60,8 +60,8 @@ def policy(obs):
     return np.array([1, 0, 0, 0, 0, 0, 1.0 if near else -1.0], np.float32)
 
 
-def rollout(env, seed, steps=12):
-    obs, info = env.reset(seed=seed)
+def rollout(env, seed, steps=12, options=None):
+    obs, info = env.reset(seed=seed, options=options)
     infos = [info]
     for _ in range(steps):
         obs, *_, info = env.step(policy(obs))
@@ -141,3 +141,40 @@ def test_unknown_anomaly_and_bad_delay_raise_clear_errors():
 def test_names_are_accepted_in_several_spellings():
     for spelling in ("slippage", "Slippage", "gripper-open", "GripperOpen", "spatial_misalignment"):
         assert make_anomaly(spelling).name in ("slippage", "gripper_open", "spatial_misalignment")
+
+
+def test_reset_option_switches_the_anomaly_per_episode_and_nothing_leaks():
+    toy = ToyArm()
+    env = AnomalyInjectionWrapper(toy, Recording())
+    first = rollout(env, seed=0, steps=6)
+    recording = env.anomaly
+    assert first[-1]["anomaly_active"] and recording.log == ["undo", "start"]
+
+    toy.actions.clear()
+    normal = rollout(env, seed=0, options={"anomaly": None})
+    assert recording.log[-1] == "undo"  # the previous anomaly's edits are undone before the switch
+    assert {(i["anomaly_label"], i["anomaly_type"], i["t_anomaly"], i["anomaly_active"]) for i in normal} == {
+        (0, "", -1, False)
+    }
+    assert max(a[6] for a in toy.actions) == 1.0  # the policy's "close" reaches the env unchanged
+    assert env.anomaly_params() == {}
+    # the same infos as a wrapper built without an anomaly
+    labels = ("anomaly_label", "anomaly_type", "t_anomaly", "anomaly_active")
+    fresh = rollout(AnomalyInjectionWrapper(ToyArm(), None), seed=0)
+    assert [[i[k] for k in labels] for i in normal] == [[i[k] for k in labels] for i in fresh]
+
+    delayed = {"anomaly": "gripper_open", "anomaly_kwargs": {"delay": (2, 2)}}
+    assert rollout(env, seed=0, options=delayed)[-1]["t_anomaly"] == 10  # 8 without the delay
+    assert env.anomaly_params() == {"delay": 2, "target": "cube"}
+    assert rollout(env, seed=0)[-1]["t_anomaly"] == 10  # the switch holds for later episodes
+    assert rollout(env, seed=0, options={"anomaly": "gripper_open"})[-1]["t_anomaly"] == 8
+
+
+def test_bad_anomaly_reset_options_raise_clear_errors():
+    env = AnomalyInjectionWrapper(ToyArm(), "gripper_open")
+    with pytest.raises(ValueError, match="anomaly_kwargs=\\{'delay': \\(1, 2\\)\\} without 'anomaly'"):
+        env.reset(options={"anomaly_kwargs": {"delay": (1, 2)}})
+    with pytest.raises(ValueError, match="given for no anomaly"):
+        env.reset(options={"anomaly": "", "anomaly_kwargs": {"delay": (1, 2)}})
+    with pytest.raises(ValueError, match="unknown anomaly 'earthquake'"):
+        env.reset(options={"anomaly": "earthquake"})

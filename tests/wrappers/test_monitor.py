@@ -3,58 +3,11 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+from monitor_standins import Jump, StepDetector
 
 from rcnf_gym.wrappers import RCNFMonitorWrapper, VectorRCNFMonitor
 
 MONITOR_KEYS = {"anomaly_score": float, "anomaly_threshold": float, "anomaly_detected": bool}
-
-
-class Jump(gym.Env):
-    """Points sit still, then jump by 0.5 at frame ``jump_at``; episodes end after ``length`` steps."""
-
-    observation_space = gym.spaces.Dict(
-        {
-            "points": gym.spaces.Box(-1, 1, (4, 2), np.float32),
-            "robot_state": gym.spaces.Box(-np.inf, np.inf, (16,), np.float32),
-        }
-    )
-    action_space = gym.spaces.Box(-1, 1, (7,), np.float32)
-
-    def __init__(self, jump_at=6, length=10, task="TASK_A"):
-        self.jump_at, self.length, self.task = jump_at, length, task
-
-    def _obs(self):
-        shift = 0.5 if self.t >= self.jump_at else 0.0
-        return {
-            "points": np.full((4, 2), -0.2 + shift, np.float32),
-            "robot_state": np.full(16, self.t, np.float32),
-        }
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self.t = 0
-        return self._obs(), {"task_name": self.task}
-
-    def step(self, action):
-        self.t += 1
-        return self._obs(), 0.0, False, self.t >= self.length, {"task_name": self.task}
-
-
-class StepDetector:
-    """Score = the biggest frame-to-frame point change in the window (trivially separable)."""
-
-    window = 4
-
-    def __init__(self):
-        self.calls = []
-
-    def score(self, batch):
-        self.calls.append(batch)
-        p = np.asarray(batch["points"])
-        return np.abs(np.diff(p, axis=1)).max(axis=(1, 2, 3)) * 10.0
-
-    def threshold(self, task):
-        return {"TASK_A": 1.0, "TASK_B": 2.0}[task]
 
 
 def test_info_keys_and_types_are_identical_on_reset_and_step():

@@ -1,0 +1,166 @@
+"""``evaluate --live``: episode bookkeeping on a stand-in env, then the real book task in spawned
+sub-envs against the offline benchmark path on the same jobs."""
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from monitor_standins import Jump, StepDetector
+
+from rcnf_gym.data.benchmark import benchmark_jobs
+from rcnf_gym.data.collect import IDLE_STEPS, EpisodeJob
+from rcnf_gym.eval.evaluate import write_evaluation
+from rcnf_gym.eval.live import evaluate_live, run_live
+from rcnf_gym.eval.offline import score_benchmark
+from rcnf_gym.wrappers import AnomalyInjectionWrapper
+
+
+class CountingPolicy:
+    """Zero actions; ``done`` after ``done_after`` calls (never if None), like an expert's."""
+
+    phase = "counting"
+
+    def __init__(self, done_after):
+        self.done_after, self.calls = done_after, 0
+
+    def __call__(self, obs, info):
+        self.calls += 1
+        return np.zeros(7, np.float32)
+
+    @property
+    def done(self):
+        return self.done_after is not None and self.calls >= self.done_after
+
+
+def jump_env(task, max_steps, env_kwargs):
+    env = gym.wrappers.TimeLimit(Jump(jump_at=3, length=10**6, success_at=5), max_episode_steps=max_steps)
+    return AnomalyInjectionWrapper(env, None)
+
+
+def test_run_live_ends_and_keeps_episodes_like_the_benchmark_builder():
+    jobs = [EpisodeJob(0, 0, seed) for seed in (1, 2, 3)]  # three normal episodes on two sub-envs
+    detector = StepDetector()
+    scored, records = run_live(
+        {"step": detector},
+        jobs,
+        num_envs=2,
+        policy_factory=lambda task, seed: CountingPolicy(3 if seed != 2 else None),
+        max_steps=20,
+        env_factory=jump_env,
+        vectorization="sync",
+        progress=False,
+    )
+    # done after 3 actions, then IDLE_STEPS idle steps (the policy's done counts from its 3rd step)
+    assert [r.length for r in records] == [2 + IDLE_STEPS, 20, 2 + IDLE_STEPS]
+    assert [r.sub_env for r in records] == [0, 1, 0]
+    assert [r.kept for r in records] == [True, False, True]
+    assert records[1].reason == "policy not done after 20 steps (stuck in phase 'counting')"
+    assert [e.name for e in scored["step"]] == [jobs[0].name, jobs[2].name]
+    for e in scored["step"]:
+        assert len(e.scores) == len(e.labels) == 2 + IDLE_STEPS and e.threshold == 1.0
+        # the windows restart per episode: the jump between frames 2 and 3 shows at frames 3-5 only
+        assert (e.scores > e.threshold).tolist() == [False] * 3 + [True] * 3 + [False] * (IDLE_STEPS - 4)
+    # one batched call per step over the running sub-envs: 12 steps of two (jobs 1 and 2 in
+    # parallel), 8 more of job 2 alone once job 1 ended, overlapping job 3's 12 from step 13 on
+    sizes = [len(c["task"]) for c in detector.calls]
+    assert sizes == [2] * 20 + [1] * 4
+
+
+def test_live_and_offline_evaluation_agree_on_the_book_task(tmp_path, monkeypatch):
+    """The same jobs, offline (build-benchmark's in-process path, then scored) and live (2 spawned
+    sub-envs, another episode order and history): identical frames, labels, t_anomaly and results."""
+    import json
+
+    import rcnf_gym.eval.live as live
+    from rcnf_gym.data.collect import collect
+
+    jobs = benchmark_jobs([5], episodes=1)
+    picked = [jobs[0], jobs[1], jobs[5], jobs[6]]  # gripper open, slippage, two normal episodes
+    bench = tmp_path / "bench.h5"
+    collect(picked, bench, workers=1, progress=False, file_attrs={"benchmark": "LIBERO-Anomaly-10"})
+    detectors = {"points": StepDetector(), "state": StepDetector(window=6, key="robot_state")}
+    offline = {name: list(score_benchmark(d, bench, threshold=1.0)) for name, d in detectors.items()}
+    offline_results = write_evaluation(offline, {"points": 3, "state": 5}, tmp_path / "offline")
+
+    returned = {}
+
+    def spy(*args, **kwargs):  # keep the per-episode scores evaluate_live summarizes
+        returned["scored"], returned["records"] = out = run_live(*args, **kwargs)
+        return out
+
+    monkeypatch.setattr(live, "run_live", spy)
+    live_order = [picked[2], picked[3], picked[0], picked[1]]  # each sub-env: a normal episode first
+    live_results = evaluate_live(
+        detectors, tmp_path / "live", jobs=live_order, num_envs=2, threshold=1.0, progress=False
+    )
+
+    for name in detectors:
+        got = {e.name: e for e in returned["scored"][name]}
+        assert sorted(got) == sorted(e.name for e in offline[name])
+        for e in offline[name]:
+            g = got[e.name]
+            assert (g.task, g.anomaly, g.t_anomaly, g.params, g.threshold) == (
+                e.task,
+                e.anomaly,
+                e.t_anomaly,
+                e.params,
+                e.threshold,
+            )
+            np.testing.assert_array_equal(g.labels, e.labels)
+            np.testing.assert_array_equal(g.scores, e.scores)  # the same frames and windows
+    assert [e.t_anomaly for e in offline["points"] if e.anomaly] != [-1, -1]
+
+    np.testing.assert_equal(live_results, offline_results)
+    assert sorted(offline_results["points"]) == ["average", "gripper_open", "slippage"]
+    files = {p.name for p in (tmp_path / "offline").iterdir()}
+    assert files == {
+        "results.md",
+        "results.json",
+        "roc_pr.png",
+        "score_curves_points.png",
+        "score_curves_state.png",
+    }
+    assert {p.name for p in (tmp_path / "live").iterdir()} == files | {"live_episodes.json"}
+    assert (tmp_path / "live" / "results.md").read_text() == (tmp_path / "offline" / "results.md").read_text()
+    records = json.loads((tmp_path / "live" / "live_episodes.json").read_text())
+    assert [r["name"] for r in records] == [j.name for j in live_order]
+    assert [r["sub_env"] for r in records] == [0, 1, 0, 1] and all(r["kept"] for r in records)
+
+
+def test_cli_evaluate_live_passes_its_arguments(monkeypatch, tmp_path):
+    import rcnf_gym.eval.live as live
+    from rcnf_gym.cli import main
+
+    seen = {}
+
+    def fake(detectors, out_dir, **kwargs):
+        seen.update(detectors=detectors, out_dir=out_dir, **kwargs)
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "results.md").write_text("table\n")
+        return {}
+
+    monkeypatch.setattr(live, "evaluate_live", fake)
+    argv = [
+        "evaluate",
+        "--live",
+        "--num-envs",
+        "3",
+        "--tasks",
+        "5,2",
+        "--episodes",
+        "2",
+        "--max-steps",
+        "100",
+    ]
+    assert main([*argv, "--detectors", "runs/a", "runs/b", "--out", str(tmp_path)]) == 0
+    assert seen["detectors"] == ["runs/a", "runs/b"] and seen["out_dir"] == str(tmp_path)
+    assert seen["tasks"] == [5, 2] and seen["episodes"] == 2 and seen["num_envs"] == 3
+    assert seen["max_steps"] == 100 and seen["env_kwargs"] == {"point_source": "geometry", "num_points": 64}
+
+
+@pytest.mark.parametrize("bad", [{"num_envs": 0}, {"vectorization": "threads"}, {"max_steps": 0}])
+def test_run_live_rejects_bad_arguments(bad):
+    kwargs = {"num_envs": 1, "env_factory": jump_env, "vectorization": "sync", "progress": False, **bad}
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        run_live({"step": StepDetector()}, [EpisodeJob(0, 0, 1)], **kwargs)
