@@ -195,8 +195,8 @@ def _worker_env(task_index: int, env_kwargs: dict):
         for old in _WORKER_ENVS.values():
             old.close()
         _WORKER_ENVS.clear()
-        _WORKER_ENVS[task_index] = LiberoEnv(
-            task=task_index, terminate_on_success=False, horizon=None, **env_kwargs
+        _WORKER_ENVS[task_index] = LiberoEnv(  # by name: an index means a LIBERO-10 index (0-9)
+            task=ALL_TASKS[task_index].name, terminate_on_success=False, horizon=None, **env_kwargs
         )
     return _WORKER_ENVS[task_index]
 

@@ -96,3 +96,15 @@ def test_benchmark_jobs_run_under_their_anomaly_and_record_labels(tmp_path):
     assert slip["anomaly_label"].tolist() == [int(k >= t) for k in range(len(slip["anomaly_label"]))]
     normal = next(e for n, e in episodes.items() if not n.endswith("_slippage"))
     assert "anomaly_label" not in normal and normal["attrs"]["success"]
+
+
+def test_worker_env_builds_the_book_variants_too():
+    from rcnf_gym.data.collect import _WORKER_ENVS, _worker_env
+
+    try:
+        env = _worker_env(10, {})
+        assert env.spec_task.index == 10 and "left_compartment" in env.spec_task.name
+    finally:
+        for old in _WORKER_ENVS.values():
+            old.close()
+        _WORKER_ENVS.clear()
