@@ -21,6 +21,7 @@ MODULES = [
     "rcnf_gym.eval.live",
     "rcnf_gym.wrappers.anomalies",
     "rcnf_gym.wrappers.anomaly_injection",
+    "rcnf_gym.wrappers.sb3",
     "rcnf_gym.experts.primitives",
     "rcnf_gym.data.windows",
     "rcnf_gym.detectors.base",

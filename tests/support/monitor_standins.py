@@ -78,3 +78,11 @@ def monitored_jump(jump_at: int = 3, max_episode_steps: int = 5) -> gym.Env:
     """``Jump`` behind a short ``TimeLimit`` and the monitor: an importable factory for sub-envs."""
     env = gym.wrappers.TimeLimit(Jump(jump_at=jump_at, length=10**6), max_episode_steps=max_episode_steps)
     return RCNFMonitorWrapper(env, StepDetector())
+
+
+def timed_jump(jump_at: int = 3, max_episode_steps: int = 5, task: str = "TASK_A") -> gym.Env:
+    """``Jump`` behind a short ``TimeLimit``, unmonitored: an importable factory for sub-envs of a
+    VecEnv that a vector-level monitor wraps."""
+    return gym.wrappers.TimeLimit(
+        Jump(jump_at=jump_at, length=10**6, task=task), max_episode_steps=max_episode_steps
+    )

@@ -1,0 +1,55 @@
+"""stable-baselines3's own ``check_env`` on every registered env id.
+
+SB3's checker passes on all of them; its one advisory warning is that ``points`` is ``(N, 2)``
+rather than a 1-D vector. That is the paper's point-set layout, which the detectors read, and
+``MultiInputPolicy`` flattens it, so the shape stays; the tests pin that it is the only warning.
+The fast test builds each id through ``gym.make`` (its own wrappers and kwargs) around the
+session's book scene; the slow one builds every id's own scene.
+"""
+
+import warnings
+
+import gymnasium as gym
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+import rcnf_gym  # noqa: F401  (registers the ids)
+import rcnf_gym.envs.libero_env as libero_env
+from rcnf_gym.envs.registration import ANOMALY_IDS
+
+ENV_IDS = ["Libero10-v0", "LiberoAnomaly-v0", *ANOMALY_IDS]
+POINTS_SHAPE_WARNING = "Your observation points has an unconventional shape"
+
+
+def sb3_warnings(env) -> list[str]:
+    """Run SB3's ``check_env`` (which raises on a failure) and return SB3's own warnings."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, warn=True)
+    return [str(w.message) for w in caught if "stable_baselines3" in w.filename]
+
+
+def assert_only_the_points_shape_warning(messages):
+    assert len(messages) == 1 and messages[0].startswith(POINTS_SHAPE_WARNING), messages
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_check_env_passes_on_every_id(env_id, book_env, monkeypatch):
+    def shared_scene(**kwargs):
+        assert kwargs == {"task": 5, "horizon": None}, kwargs
+        return book_env
+
+    monkeypatch.setattr(libero_env, "LiberoEnv", shared_scene)
+    env = gym.make(env_id, task=5)  # not closed: the scene is the session's shared one
+    assert env.unwrapped is book_env
+    assert_only_the_points_shape_warning(sb3_warnings(env))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_check_env_passes_on_every_id_with_its_own_scene(env_id):
+    env = gym.make(env_id, task=5)
+    try:
+        assert_only_the_points_shape_warning(sb3_warnings(env))
+    finally:
+        env.close()
