@@ -1,10 +1,12 @@
 """Rollout steps/s of the book task with and without the monitor, per detector, in one run.
 
-    python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/faildetect [--steps 200]
+    python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/faildetect [--steps 200] [--score-every 1 4]
 
 The plain env and each monitored env are stepped with the same actions in alternating blocks, so
 machine noise hits them alike; the overhead is the ratio of seconds per step. The detector's own
-per-window latency (batch 1) is measured beside it. Writes benchmarks/results/monitor_overhead.{json,md}.
+per-window latency (batch 1) is measured beside it. ``--score-every`` adds monitors that score only
+every k-th step (``RCNFMonitorWrapper(score_every=k)``). Writes
+benchmarks/results/monitor_overhead.{json,md}.
 """
 
 from __future__ import annotations
@@ -31,6 +33,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--block", type=int, default=20)
     parser.add_argument("--threads", type=int, default=1, help="torch threads for scoring (default 1)")
+    parser.add_argument(
+        "--score-every", type=int, nargs="+", default=[1, 4], help="monitors scoring every k-th step"
+    )
     args = parser.parse_args()
     import torch
 
@@ -39,12 +44,15 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     base = LiberoEnv(task=5, horizon=None)
     envs = {"no monitor": base}
-    detectors = {}
+    detectors, every = {}, {}
     for path in args.detectors:
         ckpt = checkpoint_path(path)
-        name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
-        detectors[name] = load(ckpt)
-        envs[name] = RCNFMonitorWrapper(base, detectors[name])
+        det_name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
+        det = load(ckpt)
+        for k in args.score_every:
+            name = det_name if k == 1 else f"{det_name}, every {k} steps"
+            detectors[name], every[name] = det, k
+            envs[name] = RCNFMonitorWrapper(base, det, score_every=k)
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, (args.steps, 7)).astype(np.float32)
     spent = dict.fromkeys(envs, 0.0)
     for start in range(0, args.steps, args.block):
@@ -67,6 +75,7 @@ def main() -> None:
         rows.append(
             {
                 "detector": name,
+                "score_every": every[name],
                 "steps_per_s": 1 / per_step[name],
                 "plain_steps_per_s": 1 / per_step["no monitor"],
                 "overhead": per_step[name] / per_step["no monitor"] - 1,

@@ -57,6 +57,11 @@ class Anomaly:
     def undo(self, env) -> None:
         """Undo every change ``start`` made (called at reset and close)."""
 
+    @property
+    def active(self) -> bool:
+        """Whether the anomaly is in effect now, once started (a transient one ends by itself)."""
+        return True
+
     def params(self) -> dict[str, Any]:
         """This episode's parameters, recorded with benchmark episodes."""
         return {"delay": self.delay, "target": self.target}
@@ -190,20 +195,46 @@ class Slippage(Anomaly):
     MuJoCo uses the larger friction of a contact pair, so zero friction on the fingers alone does
     nothing; the finger geoms also get ``geom_priority`` above everything else, which makes MuJoCo
     take their (zero) friction for their contacts.
+
+    Args:
+        delay: steps between the trigger (held and lifted ``lift`` metres) and ``t_anomaly``.
+        lift: metres above its resting height that count as lifted.
+        duration: ``None`` (the default) keeps the friction at zero for the rest of the episode, so
+            a re-grasp slips too; ``k`` restores the fingers' own friction and priority after ``k``
+            steps (a transient knock: the object falls once, a re-grasp holds). ``active`` is False
+            again from then on; the label stays 1 from ``t_anomaly`` on, since the episode is
+            anomalous from there (the object lies where it should not).
+
+    >>> Slippage(duration=12).params()["duration"]
+    12
     """
 
     name = "slippage"
     default_delay = (0, 20)
 
-    def __init__(self, delay: tuple[int, int] | None = None, lift: float = 0.03) -> None:
+    def __init__(
+        self, delay: tuple[int, int] | None = None, lift: float = 0.03, duration: int | None = None
+    ) -> None:
         super().__init__(delay)
+        if duration is not None and (
+            isinstance(duration, bool) or not isinstance(duration, int | np.integer) or duration < 1
+        ):
+            raise ValueError(f"duration={duration!r}; expected None or an int >= 1 (steps)")
+        self.duration = None if duration is None else int(duration)
         self.tracker = HoldTracker(lift=lift)
         self.saved: dict[str, np.ndarray] | None = None
         self.model = None
+        self.steps = 0
+        self.ended = False
 
     def reset(self, env, np_random) -> None:
         super().reset(env, np_random)
         self.tracker.reset(env)
+        self.steps, self.ended = 0, False
+
+    @property
+    def active(self) -> bool:
+        return not self.ended
 
     def triggered(self, env, obs, info, action) -> bool:
         name = self.tracker.held_and_lifted(env, obs, info)
@@ -225,12 +256,31 @@ class Slippage(Anomaly):
         }
         model.geom_friction[ids] = 0.0
         model.geom_priority[ids] = int(model.geom_priority.max()) + 1
+        self.steps, self.ended = 0, False
+
+    def transform_action(self, action, obs, info) -> np.ndarray:
+        # the only per-step hook: a transient slippage ends here, before the (duration+1)-th step
+        self.steps += 1
+        if self.duration is not None and not self.ended and self.steps > self.duration:
+            self._restore()
+            self.ended = True
+        return action
 
     def undo(self, env) -> None:
+        self._restore()
+        self.steps, self.ended = 0, False
+
+    def _restore(self) -> None:
         if self.saved is not None and self.model is not None:
             self.model.geom_friction[self.ids] = self.saved["friction"]
             self.model.geom_priority[self.ids] = self.saved["priority"]
         self.saved = None
+
+    def params(self) -> dict[str, Any]:
+        params = super().params()
+        if self.duration is not None:  # the permanent kind records what it always did
+            params["duration"] = self.duration
+        return params
 
 
 COMPARTMENTS = ("left", "front", "right")

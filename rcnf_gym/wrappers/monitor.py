@@ -12,6 +12,11 @@ scored all the same; ``anomaly_detected`` stays False during those first ``T - 1
 lives inside the wrapper, so each sub-env of a vector env keeps its own (gymnasium's next-step
 autoreset then needs nothing special).
 
+``score_every=k`` scores only every k-th step (and at reset); the steps in between repeat the last
+score and verdict. Scoring is a large share of a monitored step on a CPU (an RC-NF window costs
+a third to a half of a LIBERO step), so this trades detection delay (at most ``k - 1``
+steps) for speed.
+
 >>> import gymnasium as gym, rcnf_gym
 >>> env = RCNFMonitorWrapper(gym.make("Libero10-v0", task=5), rcnf_gym.detectors.load("runs/rcnf/model.pt"))  # doctest: +SKIP
 >>> obs, info = env.reset(seed=0)  # doctest: +SKIP
@@ -103,19 +108,35 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         detector: any :class:`~rcnf_gym.detectors.Detector`.
         window: T (default: the detector's).
         threshold: a float for every task, a dict per task, or None for the calibrated ones.
+        score_every: score every k-th step only (1: every step); in between the last score and
+            verdict are repeated.
+
+    >>> RCNFMonitorWrapper(env, detector, score_every=4)  # doctest: +SKIP
     """
 
     def __init__(
-        self, env: gym.Env, detector, window: int | None = None, threshold: float | dict | None = None
+        self,
+        env: gym.Env,
+        detector,
+        window: int | None = None,
+        threshold: float | dict | None = None,
+        score_every: int = 1,
     ) -> None:
-        gym.utils.RecordConstructorArgs.__init__(self, window=window, threshold=threshold)
+        if isinstance(score_every, bool) or not isinstance(score_every, int | np.integer) or score_every < 1:
+            raise ValueError(f"score_every={score_every!r}; expected an int >= 1 (steps)")
+        gym.utils.RecordConstructorArgs.__init__(
+            self, window=window, threshold=threshold, score_every=score_every
+        )
         gym.Wrapper.__init__(self, env)
         self.detector = detector
         self.window = FrameWindow(window or detector_window(detector))
         self.threshold_setting = threshold
+        self.score_every = int(score_every)
         self.task: str | None = None
         self.threshold = float("nan")
         self.scores: list[float] = []
+        self.t = 0
+        self._last: tuple[float, bool] = (float("nan"), False)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -124,23 +145,27 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.task = task
             self.threshold = resolve_threshold(self.detector, task, self.threshold_setting)
         self.window.restart(obs)
-        self.scores = []
+        self.scores, self.t = [], 0
         return obs, self._score(info)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.window.push(obs)
+        self.t += 1
         return obs, reward, terminated, truncated, self._score(info)
 
     def _score(self, info: dict) -> dict[str, Any]:
-        points, state = self.window.arrays()
-        batch = {"points": points[None], "robot_state": state[None], "task": [self.task]}
-        score = float(np.asarray(self.detector.score(batch), dtype=np.float64)[0])
+        if self.t % self.score_every == 0:
+            points, state = self.window.arrays()
+            batch = {"points": points[None], "robot_state": state[None], "task": [self.task]}
+            score = float(np.asarray(self.detector.score(batch), dtype=np.float64)[0])
+            self._last = (score, bool(self.window.full and score > self.threshold))
+        score, detected = self._last
         self.scores.append(score)
         info = dict(info)
         info["anomaly_score"] = score
         info["anomaly_threshold"] = self.threshold
-        info["anomaly_detected"] = bool(self.window.full and score > self.threshold)
+        info["anomaly_detected"] = detected
         return info
 
 

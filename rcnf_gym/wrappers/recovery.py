@@ -5,8 +5,11 @@ and act on the policy's actions:
 
 - :class:`StateRollbackWrapper` (state-level): on detection it takes over and drives the grip site
   back towards a safe pose (the last pose scored normal, or the home pose) with the gripper open,
-  until the score is back under the threshold, then hands control back to the policy;
-  ``info["recovery_handback"]`` marks that step, so a policy can re-plan (``expert.restart``).
+  until the score is back under the threshold (or ``max_steps`` have passed), then hands control
+  back to the policy; ``info["recovery_handback"]`` marks that step, so a policy can re-plan
+  (``expert.restart``). For ``cooldown`` steps after a handback alarms do not start a new homing:
+  the re-planned policy gets going and the monitor's window fills with frames from after the
+  homing (without it a score that stays high restarts the homing at once, over and over).
 - :class:`ReplanWrapper` (task-level): on detection it calls a user callback with the context
   (task, step, score history); by default it ends the episode with ``info["replan_requested"]``.
 
@@ -34,7 +37,16 @@ class StateRollbackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         target: ``"last_normal"`` (the grip-site pose of the last frame scored under the
             threshold) or ``"home"`` (the pose at reset).
         rise: metres added to the target's height, to clear what the arm may have hit.
-        min_steps / max_steps: bounds on one homing.
+        min_steps / max_steps: bounds on one homing (after ``max_steps`` control goes back to the
+            policy even if the score is still high; ``timeouts`` counts those handbacks).
+        cooldown: steps after a handback during which alarms start no new homing.
+        max_recoveries: homings per episode at most (``None``: no limit); later alarms are left
+            to the policy.
+
+    ``info`` gets ``recovery_active`` (homing now), ``recovery_handback`` (control came back to the
+    policy at this step) and ``recoveries`` (homings so far this episode).
+
+    >>> env = StateRollbackWrapper(monitored_env, target="home", cooldown=20, max_recoveries=3)  # doctest: +SKIP
     """
 
     def __init__(
@@ -44,6 +56,8 @@ class StateRollbackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         rise: float = 0.05,
         min_steps: int = 10,
         max_steps: int = 80,
+        cooldown: int = 20,
+        max_recoveries: int | None = None,
     ) -> None:
         if target not in TARGETS:
             raise ValueError(f"target={target!r}; expected one of {TARGETS}")
@@ -51,16 +65,29 @@ class StateRollbackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError(
                 f"min_steps={min_steps}, max_steps={max_steps}; expected 0 < min_steps <= max_steps"
             )
+        if cooldown < 0:
+            raise ValueError(f"cooldown={cooldown}; expected an int >= 0 (steps)")
+        if max_recoveries is not None and max_recoveries < 0:
+            raise ValueError(f"max_recoveries={max_recoveries}; expected None or an int >= 0")
         gym.utils.RecordConstructorArgs.__init__(
-            self, target=target, rise=rise, min_steps=min_steps, max_steps=max_steps
+            self,
+            target=target,
+            rise=rise,
+            min_steps=min_steps,
+            max_steps=max_steps,
+            cooldown=cooldown,
+            max_recoveries=max_recoveries,
         )
         gym.Wrapper.__init__(self, env)
         self.target, self.rise, self.min_steps, self.max_steps = target, rise, min_steps, max_steps
+        self.cooldown, self.max_recoveries = int(cooldown), max_recoveries
         self.home_pose: np.ndarray | None = None
         self.last_normal: np.ndarray | None = None
         self.goal: np.ndarray | None = None
         self.homing_steps = 0
         self.recoveries = 0
+        self.timeouts = 0
+        self.cooldown_left = 0
         self._obs: dict | None = None
 
     @property
@@ -70,7 +97,8 @@ class StateRollbackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         self.home_pose = self.last_normal = _pose(obs)
-        self.goal, self.homing_steps, self.recoveries, self._obs = None, 0, 0, obs
+        self.goal, self.homing_steps, self._obs = None, 0, obs
+        self.recoveries, self.timeouts, self.cooldown_left = 0, 0, 0
         return obs, self._annotate(info, handback=False)
 
     def step(self, action):
@@ -84,15 +112,21 @@ class StateRollbackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         normal = not info["anomaly_detected"] and info["anomaly_score"] <= info["anomaly_threshold"]
         if self.recovering:
             if (normal and self.homing_steps >= self.min_steps) or self.homing_steps >= self.max_steps:
-                self.goal, handback = None, True
-        elif info["anomaly_detected"]:
-            base = self.last_normal if self.target == "last_normal" else self.home_pose
-            self.goal = base.copy()
-            self.goal[2] += self.rise
-            self.homing_steps = 0
-            self.recoveries += 1
-        elif normal:
-            self.last_normal = _pose(obs)
+                self.timeouts += int(not normal)
+                self.goal, handback, self.cooldown_left = None, True, self.cooldown
+        else:
+            allowed = self.cooldown_left == 0 and (
+                self.max_recoveries is None or self.recoveries < self.max_recoveries
+            )
+            self.cooldown_left = max(0, self.cooldown_left - 1)
+            if info["anomaly_detected"] and allowed:
+                base = self.last_normal if self.target == "last_normal" else self.home_pose
+                self.goal = base.copy()
+                self.goal[2] += self.rise
+                self.homing_steps = 0
+                self.recoveries += 1
+            elif normal:
+                self.last_normal = _pose(obs)
         return obs, reward, terminated, truncated, self._annotate(info, handback)
 
     def _annotate(self, info: dict, handback: bool) -> dict:

@@ -5,6 +5,7 @@ import pytest
 
 from rcnf_gym.experts import make_expert
 from rcnf_gym.wrappers import AnomalyInjectionWrapper
+from rcnf_gym.wrappers.anomalies import Slippage
 
 SEED, INIT = 0, 41
 
@@ -64,3 +65,41 @@ def test_reset_after_an_anomaly_gives_the_unmodified_model_back(book_env):
     np.testing.assert_array_equal(book_env.model.geom_friction, friction)
     np.testing.assert_array_equal(book_env.model.geom_priority, priority)
     assert book_env.snapshot.changed_fields() == []
+
+
+def test_transient_slippage_knocks_the_book_out_once_and_a_restart_regrasps_it(book_env):
+    """Slippage(duration=k): the book falls, the fingers' friction is back after k steps, a re-plan succeeds."""
+    friction, priority = book_env.model.geom_friction.copy(), book_env.model.geom_priority.copy()
+    env = AnomalyInjectionWrapper(book_env, Slippage(delay=(0, 0), duration=10))
+    expert = make_expert(5, seed=SEED)
+    obs, info = env.reset(seed=SEED, options={"init_state_id": INIT})
+    z, active, restarted = [], [], None
+    for t in range(1, 521):
+        obs, _, _, _, info = env.step(expert(obs, info))
+        z.append(info["object_poses"]["black_book_1"][2])
+        active.append(env.anomaly.active)
+        if info["t_anomaly"] > 0 and t == info["t_anomaly"] + 12:  # friction back since 2 steps
+            np.testing.assert_array_equal(book_env.model.geom_friction, friction)
+            np.testing.assert_array_equal(book_env.model.geom_priority, priority)
+            assert not env.anomaly.active and not info["anomaly_active"] and info["anomaly_label"] == 1
+        if info["t_anomaly"] > 0 and t == info["t_anomaly"] + 20:
+            restarted = t
+            expert.restart(obs, info)  # what StateRollbackWrapper's handback lets a policy do
+        if expert.done:
+            break
+    t_anomaly = info["t_anomaly"]
+    assert t_anomaly > 0 and restarted is not None
+    z = np.array(z)
+    assert z[t_anomaly - 2] - z[t_anomaly + 18] > 0.02  # it fell back onto the table
+    assert active[t_anomaly] and not active[t_anomaly + 11]
+    assert info["is_success"]  # the re-planned expert grasped it again and put it in
+    env.reset(seed=1)
+    assert book_env.snapshot.changed_fields() == []
+
+
+def test_slippage_duration_is_validated():
+    with pytest.raises(ValueError, match="duration=0"):
+        Slippage(duration=0)
+    with pytest.raises(ValueError, match="duration=2.5"):
+        Slippage(duration=2.5)
+    assert Slippage().params().get("duration") is None and Slippage(duration=3).params()["duration"] == 3

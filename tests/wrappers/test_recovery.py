@@ -109,8 +109,97 @@ def test_bad_arguments_raise_clear_errors():
     env = RCNFMonitorWrapper(PointRobot(), BeyondLine())
     with pytest.raises(ValueError, match="target='origin'"):
         StateRollbackWrapper(env, target="origin")
+    with pytest.raises(ValueError, match="cooldown=-1"):
+        StateRollbackWrapper(env, cooldown=-1)
+    with pytest.raises(ValueError, match="max_recoveries=-2"):
+        StateRollbackWrapper(env, max_recoveries=-2)
     bad = ReplanWrapper(env, replan=lambda ctx: "retry")
     obs, _ = bad.reset(seed=0)
     with pytest.raises(ValueError, match="returned 'retry'"):
         for _ in range(10):
             obs, *_ = bad.step(forward_policy(obs))
+
+
+class Always:
+    """Every full window is anomalous (a score that never comes back under the threshold)."""
+
+    window = 1
+
+    def score(self, batch):
+        return np.full(len(batch["task"]), 10.0)
+
+    def threshold(self, task):
+        return 1.0
+
+
+def homing_starts(env, steps, policy=forward_policy):
+    obs, info = env.reset(seed=0)
+    starts, handbacks, prev = [], [], False
+    for t in range(1, steps + 1):
+        obs, _, _, _, info = env.step(policy(obs))
+        if info["recovery_active"] and not prev:
+            starts.append(t)
+        if info["recovery_handback"]:
+            handbacks.append(t)
+        prev = info["recovery_active"]
+    return starts, handbacks, info
+
+
+def test_cooldown_gives_the_policy_control_after_a_handback_before_a_new_homing():
+    env = StateRollbackWrapper(
+        RCNFMonitorWrapper(PointRobot(), Always()), min_steps=1, max_steps=5, cooldown=7
+    )
+    starts, handbacks, info = homing_starts(env, 40)
+    assert starts[0] == 1 and handbacks[0] == 6  # a homing that never sees a normal score times out
+    # the next homing starts only after `cooldown` steps of policy control
+    assert [b - a for a, b in zip(handbacks, starts[1:], strict=False)] == [8] * (len(starts) - 1)
+    assert env.timeouts == len(handbacks) and info["recoveries"] == len(starts)
+    robot = env.unwrapped
+    assert robot.sent[handbacks[0]][0] == 1.0  # the step after the handback is the policy's own action
+
+
+def test_max_recoveries_leaves_later_alarms_to_the_policy():
+    env = StateRollbackWrapper(
+        RCNFMonitorWrapper(PointRobot(), Always()), min_steps=1, max_steps=3, cooldown=0, max_recoveries=2
+    )
+    starts, handbacks, info = homing_starts(env, 30)
+    assert len(starts) == 2 and info["recoveries"] == 2 and not info["recovery_active"]
+    obs, info = env.reset(seed=1)
+    assert info["recoveries"] == 0 and env.timeouts == 0  # counted per episode
+
+
+def test_without_cooldown_a_score_that_stays_high_restarts_the_homing_at_once():
+    env = StateRollbackWrapper(
+        RCNFMonitorWrapper(PointRobot(), Always()), min_steps=1, max_steps=3, cooldown=0
+    )
+    starts, handbacks, _ = homing_starts(env, 20)
+    assert [s - h for h, s in zip(handbacks, starts[1:], strict=False)] == [1] * (len(starts) - 1)
+
+
+def test_handback_then_restart_the_policy_resumes_from_the_homed_pose():
+    """The benchmark's flow: pause the policy while homing, re-plan it on the handback step."""
+
+    class Planner:
+        def __init__(self):
+            self.restarts = []
+
+        def restart(self, obs, info):
+            self.restarts.append(float(obs["robot_state"][9]))
+
+        def __call__(self, obs, info):
+            return forward_policy(obs)
+
+    robot, planner = PointRobot(), Planner()
+    env = StateRollbackWrapper(RCNFMonitorWrapper(robot, BeyondLine()), rise=0.0, min_steps=1, cooldown=5)
+    obs, info = env.reset(seed=0)
+    handbacks = 0
+    for _ in range(30):
+        action = np.zeros(7, np.float32) if info["recovery_active"] else planner(obs, info)
+        obs, _, _, _, info = env.step(action)
+        if info["recovery_handback"]:
+            handbacks += 1
+            planner.restart(obs, info)
+    # re-planned once per handback, each time back on the normal side of the line
+    assert handbacks >= 2 and len(planner.restarts) == handbacks
+    assert all(x <= 0.3 + 1e-6 for x in planner.restarts)
+    assert info["recoveries"] >= handbacks  # and the policy went on from there (and crossed again)
