@@ -2,11 +2,15 @@
 # The full-size runs behind the README's tables, on CPU, in the order they depend on each other.
 # Every step is resumable (rerun the script after an interruption) and skips what is done.
 #
-#   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | calib | train | ablations | baselines | eval
+#   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | calib | variants | train |
+#                                  ablations | baselines | eval
 #
-# On a 2-core machine: demos ~30 min, benchmark ~25 min, calibration extras ~15 min, RC-NF ~25 min,
-# ablations ~25 min, baselines ~15 min, evaluation ~15 min. Training runs on one torch thread
-# (OMP_NUM_THREADS=1): on a shared 2-core machine two threads were measured up to 20x slower.
+# What the README's tables were made with, on a shared 2-core CPU machine (times at load 3-4):
+# demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
+# baselines ~15 min, evaluation ~20 min; `benchmark`/`calib`/`baselines` and `train`/`ablations` can
+# run as two parallel lanes. Training runs on one torch thread (OMP_NUM_THREADS=1): on a shared 2-core
+# machine two threads were measured up to 20x slower. With a GPU, pass DEVICE=cuda and the paper's
+# schedule (STRIDE=1 EPOCHS=100).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
@@ -14,36 +18,44 @@ DEMOS=data/libero10_demos.h5
 BENCH=data/libero_anomaly10.h5
 WORKERS=${WORKERS:-2}
 STRIDE=${STRIDE:-3}          # training windows every 3rd frame (CPU budget; the default is 1)
-EPOCHS=${EPOCHS:-20}         # the default is 100; see the README for what the CPU allowed
-ABL_STRIDE=${ABL_STRIDE:-6}
-ABL_EPOCHS=${ABL_EPOCHS:-10}
+EPOCHS=${EPOCHS:-16}         # the default is 100; see the README for what the CPU allowed
+ABL_STRIDE=${ABL_STRIDE:-8}
+ABL_EPOCHS=${ABL_EPOCHS:-6}
+FD_STRIDE=${FD_STRIDE:-4}
+FD_EPOCHS=${FD_EPOCHS:-10}
+DEVICE=${DEVICE:-cpu}
 lane=${1:-all}
 
 run() { [[ $lane == all || $lane == "$1" ]]; }
 
-if run demos; then      # 50 episodes a task (init states 0-49) for LIBERO-10 and the three book variants
-  rcnf-gym collect --tasks all+variants --episodes 50 --workers "$WORKERS" --out "$DEMOS"
+if run demos; then      # 50 episodes a task (init states 0-49)
+  rcnf-gym collect --tasks all --episodes 50 --workers "$WORKERS" --out "$DEMOS"
 fi
 if run benchmark; then  # LIBERO-Anomaly-10 on the held-out init states 40-49
   rcnf-gym build-benchmark --episodes 10 --workers "$WORKERS" --out "$BENCH"
 fi
-if run calib; then      # 7 rounds over the calibration init states: 21 episodes per split and task
-  rcnf-gym collect --tasks all --splits calib1,calib2 --episodes 42 --workers "$WORKERS" --out "$DEMOS"
+if run calib; then      # 3 rounds over the calibration init states: 9 episodes per split and task
+  rcnf-gym collect --tasks all --splits calib1,calib2 --episodes 18 --workers "$WORKERS" --out "$DEMOS"
+fi
+if run variants; then   # the paper's supplementary set: the three wrong-compartment book tasks
+  rcnf-gym collect --tasks 10,11,12 --episodes 50 --workers "$WORKERS" --out "$DEMOS"
 fi
 if run train; then
   [[ -f runs/rcnf/model.pt ]] || rcnf-gym train --data "$DEMOS" --tasks all --out runs/rcnf \
-      --stride "$STRIDE" --epochs "$EPOCHS" --resume --no-progress
+      --stride "$STRIDE" --epochs "$EPOCHS" --device "$DEVICE" --resume --no-progress
   rcnf-gym calibrate --model runs/rcnf/model.pt --data "$DEMOS"
 fi
 if run ablations; then
   for ab in no_task_embedding no_robot_state no_positional_branch no_shape_branch; do
     [[ -f runs/rcnf_$ab/model.pt ]] || rcnf-gym train --data "$DEMOS" --tasks all --out "runs/rcnf_$ab" \
-        --ablation "$ab" --stride "$ABL_STRIDE" --epochs "$ABL_EPOCHS" --resume --no-progress
+        --ablation "$ab" --stride "$ABL_STRIDE" --epochs "$ABL_EPOCHS" --device "$DEVICE" --resume \
+        --no-progress --no-calibrate
   done
 fi
 if run baselines; then
   [[ -f runs/faildetect/model.pt ]] || rcnf-gym train-baseline --kind faildetect --data "$DEMOS" --tasks all \
-      --out runs/faildetect --stride "$STRIDE" --epochs "$EPOCHS" --no-progress
+      --out runs/faildetect --stride "$FD_STRIDE" --epochs "$FD_EPOCHS" --device "$DEVICE" --no-progress
+  rcnf-gym calibrate --model runs/faildetect/model.pt --data "$DEMOS"
   for k in mahalanobis knn; do
     [[ -f runs/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
   done

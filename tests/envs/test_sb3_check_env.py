@@ -40,6 +40,7 @@ def test_sb3_check_env_passes_on_every_id(env_id, book_env, monkeypatch):
         return book_env
 
     monkeypatch.setattr(libero_env, "LiberoEnv", shared_scene)
+    monkeypatch.setattr(book_env, "spec", book_env.spec)  # gym.make sets the shared scene's spec: undo it
     env = gym.make(env_id, task=5)  # not closed: the scene is the session's shared one
     assert env.unwrapped is book_env
     assert_only_the_points_shape_warning(sb3_warnings(env))
