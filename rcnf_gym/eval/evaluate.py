@@ -6,8 +6,11 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+
+import numpy as np
 
 from rcnf_gym.eval.metrics import EpisodeScores, summarize
 from rcnf_gym.eval.offline import score_benchmark
@@ -68,21 +71,94 @@ def write_evaluation(
     return results
 
 
+def scoring_fingerprint(detector, benchmark: str | Path) -> str:
+    """What a detector's per-frame scores of a benchmark depend on: its weights and settings (not its
+    thresholds or calibration) and the benchmark file (path, size, modification time).
+
+    >>> class Stub:
+    ...     def checkpoint(self):
+    ...         return {"config": {"window": 12}, "state_dict": {"w": [1.0]}}
+    >>> len(scoring_fingerprint(Stub(), "bench.h5"))
+    16
+    """
+    import hashlib
+
+    skip = ("thresholds", "calibration", "history")
+    ckpt = {k: v for k, v in detector.checkpoint().items() if k not in skip}
+    path = Path(benchmark)
+    stat = (path.stat().st_size, path.stat().st_mtime_ns) if path.exists() else (0, 0)
+    digest = hashlib.sha1(type(detector).__name__.encode())
+    _feed(digest, ckpt)
+    digest.update(repr((str(path.resolve()), stat)).encode())
+    return digest.hexdigest()[:16]
+
+
+def _feed(digest, value) -> None:
+    """Hash a checkpoint's content the same way before and after a save/load round trip."""
+    if isinstance(value, Mapping):
+        for key in sorted(value, key=str):
+            digest.update(repr(key).encode())
+            _feed(digest, value[key])
+    elif isinstance(value, list | tuple):
+        for item in value:
+            _feed(digest, item)
+    elif hasattr(value, "detach") or isinstance(value, np.ndarray | np.generic | float | int):
+        array = np.asarray(value.detach().cpu().numpy() if hasattr(value, "detach") else value)
+        digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+    else:
+        digest.update(repr(value).encode())
+
+
+def _cached_scores(cache: Path | None, name: str, fingerprint: str) -> dict | None:
+    file = None if cache is None else cache / f"{name}-{fingerprint}.npz"
+    if file is None or not file.is_file():
+        return None
+    with np.load(file) as data:
+        return {k: data[k] for k in data.files}
+
+
+def _save_scores(cache: Path, name: str, fingerprint: str, episodes: Sequence[EpisodeScores]) -> None:
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = cache / f".{name}-{fingerprint}.tmp.npz"
+    np.savez(tmp, **{e.name: e.scores for e in episodes})
+    os.replace(tmp, cache / f"{name}-{fingerprint}.npz")
+
+
 def evaluate(
-    benchmark: str | Path, detectors: Sequence[str | Path], out_dir: str | Path, progress: bool = True
+    benchmark: str | Path,
+    detectors: Sequence[str | Path],
+    out_dir: str | Path,
+    progress: bool = True,
+    cache: str | Path | None = "default",
 ) -> dict:
-    """Score the benchmark with each detector; write tables, JSON and plots to ``out_dir``."""
+    """Score the benchmark with each detector; write tables, JSON and plots to ``out_dir``.
+
+    Per-frame scores are cached in ``cache`` (default ``out_dir/scores``; ``None``: no cache) under
+    the detector's :func:`scoring_fingerprint`, so re-evaluating after a re-calibration, or with one
+    more detector, scores only what changed.
+    """
     from tqdm import tqdm
 
     from rcnf_gym.detectors import load
 
+    cache_dir = Path(out_dir) / "scores" if cache == "default" else (None if cache is None else Path(cache))
     scored, warmups, ablations = {}, {}, []
     for path in detectors:  # one detector in memory at a time
         name = detector_name(path)
         detector = load(checkpoint_path(path))
+        fingerprint = scoring_fingerprint(detector, benchmark)
+        cached = _cached_scores(cache_dir, name, fingerprint)
+        desc = f"{'cached' if cached is not None else 'score'} {name}"
         scored[name] = list(
-            tqdm(score_benchmark(detector, benchmark), desc=f"score {name}", unit="ep", disable=not progress)
+            tqdm(
+                score_benchmark(detector, benchmark, cached=cached),
+                desc=desc,
+                unit="ep",
+                disable=not progress,
+            )
         )
+        if cached is None and cache_dir is not None:
+            _save_scores(cache_dir, name, fingerprint, scored[name])
         warmups[name] = detector_window(detector) - 1
         if is_rcnf(detector):
             ablations.append(name)

@@ -251,7 +251,9 @@ def run_live(
                     anomaly=e.job.anomaly,
                     scores=np.asarray(e.scores[name], dtype=np.float64),
                     labels=np.asarray(e.labels, dtype=np.int64),
-                    threshold=resolve_threshold(detector, e.task_name, threshold),
+                    threshold=resolve_threshold(
+                        detector, e.task_name, threshold, np.arange(len(e.scores[name]))
+                    ),
                     t_anomaly=e.t_anomaly if e.job.anomaly else -1,
                     params=dict(e.params),
                 )

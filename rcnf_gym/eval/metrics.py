@@ -64,7 +64,7 @@ class EpisodeScores:
     anomaly: str  # "" for a normal episode
     scores: np.ndarray
     labels: np.ndarray
-    threshold: float
+    threshold: float | np.ndarray  # one per task, or one per frame (FailDetect's band)
     t_anomaly: int = -1
     params: dict = field(default_factory=dict)
 

@@ -7,7 +7,7 @@ evaluations see the same windows.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -45,9 +45,13 @@ def score_episode(detector, episode: dict, window: int, batch_size: int = 256) -
 
 
 def score_benchmark(
-    detector, path: str | Path, threshold: float | dict | None = None
+    detector,
+    path: str | Path,
+    threshold: float | dict | None = None,
+    cached: Mapping[str, np.ndarray] | None = None,
 ) -> Iterator[EpisodeScores]:
-    """Every episode of a benchmark file, scored frame by frame."""
+    """Every episode of a benchmark file, scored frame by frame (``cached``: scores by episode name,
+    from an earlier run of the same detector weights on the same file; thresholds are always fresh)."""
     window = detector_window(detector)
     for name, episode in iter_episodes(path):
         attrs = episode["attrs"]
@@ -57,9 +61,9 @@ def score_benchmark(
             name=name,
             task=attrs["task_name"],
             anomaly=str(attrs.get("anomaly_type", "")),
-            scores=score_episode(detector, episode, window),
+            scores=score_episode(detector, episode, window) if cached is None else np.asarray(cached[name]),
             labels=labels,
-            threshold=resolve_threshold(detector, attrs["task_name"], threshold),
+            threshold=resolve_threshold(detector, attrs["task_name"], threshold, np.arange(length)),
             t_anomaly=int(attrs.get("t_anomaly", -1)),
             params=dict(attrs.get("anomaly_params") or {}),
         )

@@ -92,7 +92,10 @@ def plot_score_curves(episodes: Sequence[EpisodeScores], out: str | Path, title:
             (line,) = ax.plot(e.scores, linewidth=1)
             if e.t_anomaly >= 0:
                 ax.axvline(e.t_anomaly, color=line.get_color(), linestyle="--", linewidth=1)
-            ax.axhline(e.threshold, color="k", linestyle=":", linewidth=1)
+            if np.ndim(e.threshold):
+                ax.plot(e.threshold, color="k", linestyle=":", linewidth=1)
+            else:
+                ax.axhline(e.threshold, color="k", linestyle=":", linewidth=1)
         ax.axvspan(0, warmup, color="0.9")
         ax.set_ylabel(ANOMALY_TITLES.get(kind, kind), fontsize=8)
     axes[-1, 0].set_xlabel("frame (dashed: t_anomaly, dotted: threshold, grey: window warm-up)")

@@ -88,14 +88,21 @@ def detector_window(detector) -> int:
     raise ValueError(f"cannot tell the window length of {type(detector).__name__}; pass window=")
 
 
-def resolve_threshold(detector, task: str, threshold: float | dict | None) -> float:
-    """The user's threshold (a float, or a dict per task), else the detector's calibrated one."""
+def resolve_threshold(detector, task: str, threshold: float | dict | None, t: Any = None) -> Any:
+    """The user's threshold (a float, or a dict per task), else the detector's calibrated one.
+
+    With ``t`` (a window's end frame, or an array of them) a detector with a time-varying threshold
+    (``threshold_at(task, t)``: FailDetect's functional band) gives its level at ``t``; every other
+    detector its one per-task threshold.
+    """
     if isinstance(threshold, dict):
         if task not in threshold:
             raise ValueError(f"no threshold for task {task!r}; thresholds given for {sorted(threshold)}")
         return float(threshold[task])
     if threshold is not None:
         return float(threshold)
+    if t is not None and hasattr(detector, "threshold_at"):
+        return detector.threshold_at(task, t)
     return float(detector.threshold(task))
 
 
@@ -107,7 +114,8 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ``task_name`` (any LiberoEnv stack does).
         detector: any :class:`~rcnf_gym.detectors.Detector`.
         window: T (default: the detector's).
-        threshold: a float for every task, a dict per task, or None for the calibrated ones.
+        threshold: a float for every task, a dict per task, or None for the calibrated ones (for
+            FailDetect its band's level at each frame, so ``anomaly_threshold`` varies over time).
         score_every: score every k-th step only (1: every step); in between the last score and
             verdict are repeated.
 
@@ -159,6 +167,9 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             points, state = self.window.arrays()
             batch = {"points": points[None], "robot_state": state[None], "task": [self.task]}
             score = float(np.asarray(self.detector.score(batch), dtype=np.float64)[0])
+            self.threshold = float(
+                resolve_threshold(self.detector, self.task, self.threshold_setting, self.t)
+            )
             self._last = (score, bool(self.window.full and score > self.threshold))
         score, detected = self._last
         self.scores.append(score)
@@ -190,12 +201,14 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
         self.windows = [FrameWindow(length) for _ in range(self.num_envs)]
         self.threshold_setting = threshold
         self.restart_next = np.zeros(self.num_envs, dtype=bool)
+        self.t = np.zeros(self.num_envs, dtype=np.int64)  # each sub-env's frame index
 
     def reset(self, *, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
         for i, window in enumerate(self.windows):
             window.restart(_sub_obs(obs, i))
         self.restart_next[:] = False
+        self.t[:] = 0
         return obs, self._score(infos)
 
     def step(self, actions):
@@ -203,8 +216,10 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
         for i, window in enumerate(self.windows):
             if self.restart_next[i]:
                 window.restart(_sub_obs(obs, i))
+                self.t[i] = 0
             else:
                 window.push(_sub_obs(obs, i))
+                self.t[i] += 1
         self.restart_next = np.asarray(terminated) | np.asarray(truncated)
         return obs, rewards, terminated, truncated, self._score(infos)
 
@@ -217,7 +232,12 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
             "task": tasks,
         }
         scores = np.asarray(self.detector.score(batch), dtype=np.float64)
-        thresholds = np.array([resolve_threshold(self.detector, t, self.threshold_setting) for t in tasks])
+        thresholds = np.array(
+            [
+                float(resolve_threshold(self.detector, task, self.threshold_setting, int(t)))
+                for task, t in zip(tasks, self.t, strict=True)
+            ]
+        )
         full = np.array([w.full for w in self.windows])
         infos = dict(infos)
         mask = np.ones(self.num_envs, dtype=bool)

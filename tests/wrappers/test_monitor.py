@@ -99,3 +99,31 @@ def test_vector_monitor_scores_all_sub_envs_in_one_call_and_restarts_windows():
         reference.append(per_env.reset(seed=0)[1]["anomaly_score"])
         reference += [per_env.step(np.zeros(7))[4]["anomaly_score"] for _ in range(5)]
     assert scores == reference
+
+
+class BandDetector(StepDetector):
+    """A StepDetector with a time-varying threshold, like FailDetect's functional band."""
+
+    def threshold_at(self, task, t):
+        return 100.0 + np.asarray(t, dtype=np.float64) if np.ndim(t) else 100.0 + float(t)
+
+
+def test_a_time_varying_threshold_follows_the_frame_index():
+    env = RCNFMonitorWrapper(gym.wrappers.TimeLimit(Jump(jump_at=50, length=10**6), 5), BandDetector())
+    _, info = env.reset(seed=0)
+    seen = [info["anomaly_threshold"]]
+    for _ in range(4):
+        *_, info = env.step(np.zeros(7, np.float32))
+        seen.append(info["anomaly_threshold"])
+    assert seen == [100.0, 101.0, 102.0, 103.0, 104.0]
+    vec = VectorRCNFMonitor(
+        gym.vector.SyncVectorEnv([lambda: gym.wrappers.TimeLimit(Jump(), 3)] * 2), BandDetector()
+    )
+    _, infos = vec.reset(seed=0)
+    levels = [infos["anomaly_threshold"].tolist()]
+    for _ in range(4):  # the sub-envs end after 3 steps; the autoreset step restarts the clock
+        *_, infos = vec.step(np.zeros((2, 7), np.float32))
+        levels.append(infos["anomaly_threshold"].tolist())
+    assert levels == [[100.0] * 2, [101.0] * 2, [102.0] * 2, [103.0] * 2, [100.0] * 2]
+    fixed = RCNFMonitorWrapper(Jump(), BandDetector(), threshold=0.5)  # a user value stays fixed
+    assert fixed.reset(seed=0)[1]["anomaly_threshold"] == 0.5

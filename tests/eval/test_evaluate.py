@@ -1,0 +1,69 @@
+"""Offline evaluation: per-frame scores cached by the detector's weights, thresholds always fresh."""
+
+from __future__ import annotations
+
+import numpy as np
+from fake_episodes import fake_episode
+
+import rcnf_gym.eval.offline as offline
+from rcnf_gym.data.episodes import write_episode_file
+from rcnf_gym.data.windows import ArrayWindowDataset
+from rcnf_gym.detectors import load
+from rcnf_gym.detectors.baselines import MahalanobisDetector
+from rcnf_gym.eval.evaluate import evaluate, scoring_fingerprint
+from rcnf_gym.eval.offline import score_benchmark
+
+
+def _benchmark(path):
+    episodes = []
+    for k in range(4):
+        ep = fake_episode(30, seed=k, split="test", init_state_id=40 + k)
+        if k % 2:
+            ep["points"][15:] += 0.8  # the objects jump away from frame 15 on
+            ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
+            ep["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
+        episodes.append((f"ep{k}", ep))
+    write_episode_file(path, episodes, {"benchmark": "LIBERO-Anomaly-10"})
+
+
+def _detector(tmp_path):
+    train = [fake_episode(30, seed=10 + k) for k in range(4)]
+    windows = ArrayWindowDataset.from_episodes(
+        [{"points": e["points"], "robot_state": e["robot_state"], "task": "TASK_A"} for e in train], window=12
+    )
+    det = MahalanobisDetector().fit(windows)
+    det.thresholds = {"TASK_A": 1e9}  # no alarm at all
+    return det, det.save(tmp_path / "maha" / "model.pt")
+
+
+def test_scores_are_cached_and_a_new_threshold_needs_no_rescoring(tmp_path, monkeypatch):
+    bench = tmp_path / "bench.h5"
+    _benchmark(bench)
+    det, ckpt = _detector(tmp_path)
+    first = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)
+    assert first["maha"]["slippage"]["tpr"] == 0.0
+    assert len(list((tmp_path / "eval" / "scores").glob("maha-*.npz"))) == 1
+
+    det.thresholds = {"TASK_A": -1e9}  # re-calibrated: alarms everywhere, the same weights
+    det.save(ckpt)
+    assert scoring_fingerprint(load(ckpt), bench) == scoring_fingerprint(det, bench)
+
+    def no_scoring(*args, **kwargs):
+        raise AssertionError("scored again although the weights did not change")
+
+    monkeypatch.setattr(offline, "score_episode", no_scoring)
+    second = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)
+    assert second["maha"]["slippage"]["tpr"] == 1.0
+    assert second["maha"]["slippage"]["auc"] == first["maha"]["slippage"]["auc"]
+
+
+def test_a_time_varying_threshold_becomes_one_per_frame(tmp_path):
+    bench = tmp_path / "bench.h5"
+    _benchmark(bench)
+    det, _ = _detector(tmp_path)
+    det.threshold_at = lambda task, t: 2.0 * np.asarray(t, dtype=np.float64)
+    episodes = list(score_benchmark(det, bench))
+    np.testing.assert_array_equal(episodes[0].threshold, 2.0 * np.arange(30))
+    t = np.arange(30)
+    expected = (episodes[0].scores > 2.0 * t) & (t >= 11)
+    np.testing.assert_array_equal(episodes[0].alarms(warmup=11), expected)
