@@ -71,7 +71,13 @@ class EpisodeJob:
 
 
 def parse_tasks(spec: str | Sequence[str]) -> list[int]:
-    """``"all"`` (the ten LIBERO-10 tasks), ``"all+variants"``, or indices/names/prompts, comma-separated."""
+    """``"all"`` (the ten LIBERO-10 tasks), ``"all+variants"``, or indices/names/prompts, comma-separated.
+
+    Indices run over :data:`ALL_TASKS`: 0-9 for LIBERO-10, 10-12 for the book task's variants.
+
+    >>> parse_tasks("5,10"), parse_tasks("all")[-1], len(parse_tasks("all+variants"))
+    ([5, 10], 9, 13)
+    """
     items = [spec] if isinstance(spec, str) else list(spec)
     out: list[int] = []
     for item in items:
@@ -81,6 +87,8 @@ def parse_tasks(spec: str | Sequence[str]) -> list[int]:
                 out += [t.index for t in LIBERO10_TASKS]
             elif part == "all+variants":
                 out += [t.index for t in ALL_TASKS]
+            elif part.isdigit() and int(part) < len(ALL_TASKS):
+                out.append(ALL_TASKS[int(part)].index)
             elif part:
                 out.append(resolve_task(part).index)
     return list(dict.fromkeys(out))
