@@ -219,7 +219,7 @@ def collect_one(job: EpisodeJob, parts_dir: str, env_kwargs: dict) -> dict[str, 
 
         env = AnomalyInjectionWrapper(env, job.anomaly, **dict(job.anomaly_kwargs))
     try:
-        episode = run_expert_episode(env, make_expert(job.task_index), job)
+        episode = run_expert_episode(env, make_expert(ALL_TASKS[job.task_index].name), job)
         length = len(episode["actions"])
         if job.anomaly:  # anomalous episodes are kept whatever the outcome, if the anomaly happened
             success = episode["attrs"]["t_anomaly"] >= 0
@@ -288,7 +288,8 @@ def collect(
     bar = tqdm(
         total=len(jobs), initial=len(jobs) - len(todo), unit="ep", desc="collect", disable=not progress
     )
-    ok = sum(1 for j in jobs if j.name in finished) - len(failures)
+    failed_before = {f["name"] for f in failures}
+    ok = sum(1 for j in jobs if j.name in finished and j.name not in failed_before)
 
     def _update(summary: dict) -> None:
         nonlocal ok

@@ -98,12 +98,14 @@ def test_benchmark_jobs_run_under_their_anomaly_and_record_labels(tmp_path):
     assert "anomaly_label" not in normal and normal["attrs"]["success"]
 
 
-def test_worker_env_builds_the_book_variants_too():
-    from rcnf_gym.data.collect import _WORKER_ENVS, _worker_env
+def test_a_book_variant_job_collects(tmp_path):
+    from rcnf_gym.data.collect import _WORKER_ENVS, EpisodeJob, collect_one
 
     try:
-        env = _worker_env(10, {})
-        assert env.spec_task.index == 10 and "left_compartment" in env.spec_task.name
+        summary = collect_one(EpisodeJob(10, 0, 100_000), str(tmp_path), {})
+        assert summary["success"], summary["reason"]
+        (name, episode), *_ = iter_episodes(tmp_path / f"{summary['name']}.h5")
+        assert episode["attrs"]["task_index"] == 10 and "left_compartment" in episode["attrs"]["task_name"]
     finally:
         for old in _WORKER_ENVS.values():
             old.close()
