@@ -12,6 +12,16 @@ import numpy as np
 from rcnf_gym.wrappers import RCNFMonitorWrapper
 
 
+def libero_like_observation_space(num_points: int) -> gym.spaces.Dict:
+    """The observation space of a LiberoEnv with ``num_points`` points: ``points`` and ``robot_state``."""
+    return gym.spaces.Dict(
+        {
+            "points": gym.spaces.Box(-1, 1, (num_points, 2), np.float32),
+            "robot_state": gym.spaces.Box(-np.inf, np.inf, (16,), np.float32),
+        }
+    )
+
+
 class Jump(gym.Env):
     """Points sit still, then jump by 0.5 at frame ``jump_at``; episodes end after ``length`` steps.
 
@@ -19,12 +29,7 @@ class Jump(gym.Env):
     ``task_name`` and ``is_success`` (True from frame ``success_at`` on; never if None).
     """
 
-    observation_space = gym.spaces.Dict(
-        {
-            "points": gym.spaces.Box(-1, 1, (4, 2), np.float32),
-            "robot_state": gym.spaces.Box(-np.inf, np.inf, (16,), np.float32),
-        }
-    )
+    observation_space = libero_like_observation_space(4)
     action_space = gym.spaces.Box(-1, 1, (7,), np.float32)
 
     def __init__(self, jump_at=6, length=10, task="TASK_A", success_at=None):

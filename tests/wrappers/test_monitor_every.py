@@ -3,6 +3,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+from monitor_standins import libero_like_observation_space
 
 from rcnf_gym.wrappers import RCNFMonitorWrapper
 
@@ -10,12 +11,7 @@ from rcnf_gym.wrappers import RCNFMonitorWrapper
 class Line(gym.Env):
     """A point moving +1 along x every step; its x is the 'anomaly score' of a window."""
 
-    observation_space = gym.spaces.Dict(
-        {
-            "points": gym.spaces.Box(-1, 1, (2, 2), np.float32),
-            "robot_state": gym.spaces.Box(-np.inf, np.inf, (16,), np.float32),
-        }
-    )
+    observation_space = libero_like_observation_space(2)
     action_space = gym.spaces.Box(-1, 1, (7,), np.float32)
 
     def _obs(self):

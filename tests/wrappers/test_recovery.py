@@ -3,18 +3,14 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+from monitor_standins import libero_like_observation_space
 
 from rcnf_gym.wrappers import RCNFMonitorWrapper
 from rcnf_gym.wrappers.recovery import ReplanWrapper, StateRollbackWrapper
 
 
 class PointRobot(gym.Env):
-    observation_space = gym.spaces.Dict(
-        {
-            "points": gym.spaces.Box(-1, 1, (2, 2), np.float32),
-            "robot_state": gym.spaces.Box(-np.inf, np.inf, (16,), np.float32),
-        }
-    )
+    observation_space = libero_like_observation_space(2)
     action_space = gym.spaces.Box(-1, 1, (7,), np.float32)
 
     def _obs(self):
