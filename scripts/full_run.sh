@@ -49,7 +49,7 @@ if run ablations; then
   for ab in no_task_embedding no_robot_state no_positional_branch no_shape_branch; do
     [[ -f runs/rcnf_$ab/model.pt ]] || rcnf-gym train --data "$DEMOS" --tasks all --out "runs/rcnf_$ab" \
         --ablation "$ab" --stride "$ABL_STRIDE" --epochs "$ABL_EPOCHS" --device "$DEVICE" --resume \
-        --no-progress --no-calibrate
+        --no-progress   # calibrates at the end (evaluate needs thresholds)
   done
 fi
 if run baselines; then

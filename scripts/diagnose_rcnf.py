@@ -1,0 +1,106 @@
+"""Where an RC-NF run falls short: the README's "What the numbers say" figures come from here.
+
+    python scripts/diagnose_rcnf.py [--model runs/rcnf] [--eval runs/eval]
+
+Prints, after `rcnf-gym evaluate` has scored the benchmark (it reads the per-frame score cache):
+
+- mean / median / p95 NLL of the demonstration splits (train, val, calib1, calib2, and the
+  reference demonstrations on the test init states), every 8th window: overfitting or not;
+- per task, the frame-level ROC-AUC of each anomaly type against that task's normal episodes, the
+  normal episodes' score level and the task's calibrated threshold;
+- the normal benchmark episodes whose score goes above 0, with the frame, the expert's phase there,
+  and whether some of its object points were clipped at the image border.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+from sklearn.metrics import roc_auc_score
+
+from rcnf_gym.data.demos import HDF5WindowDataset, open_window_splits
+from rcnf_gym.data.episodes import iter_episodes
+from rcnf_gym.detectors import load
+from rcnf_gym.detectors.rcnf.cli import task_names
+from rcnf_gym.eval.evaluate import checkpoint_path, detector_name, scoring_fingerprint
+
+ANOMALIES = ("gripper_open", "slippage", "spatial_misalignment")
+
+
+def split_levels(detector, demos: Path, stride: int) -> None:
+    tasks = task_names("all")
+    splits = dict(open_window_splits(demos, window=12, stride=stride, tasks=tasks))
+    splits["test (reference demos)"] = HDF5WindowDataset(demos, 12, stride, splits=["test"], tasks=tasks)
+    for name, dataset in splits.items():
+        s, _ = detector.score_dataset(dataset, 512)
+        print(
+            f"{name}: {len(s)} windows, mean {s.mean():.3f}, median {np.median(s):.3f}, p95 {np.percentile(s, 95):.3f}"
+        )
+
+
+def per_task(detector, scores: dict, benchmark: Path) -> None:
+    episodes: dict[int, list] = {}
+    spikes = []
+    for name, e in iter_episodes(benchmark, keys=["actions", "phase", "points"]):
+        attrs, s = e["attrs"], scores[name]
+        labels = np.zeros(len(s), int)
+        if attrs.get("anomaly_type"):
+            labels[attrs["t_anomaly"] :] = 1
+        elif s.max() > 0:
+            k = int(np.argmax(s))
+            clipped = bool((np.abs(e["points"][k]) > 0.999).any())
+            spikes.append(
+                f"{name}: max {s.max():.1f} at frame {k} ({e['phase'][k]}), clipped points {clipped}"
+            )
+        episodes.setdefault(attrs["task_index"], []).append(
+            (attrs.get("anomaly_type", ""), s, labels, attrs["task_name"])
+        )
+    for task, eps in sorted(episodes.items()):
+        normal = [(s, y) for kind, s, y, _ in eps if not kind]
+        line = [f"task {task}:"]
+        for kind in ANOMALIES:
+            picked = [(s, y) for k, s, y, _ in eps if k == kind] + normal
+            if len(picked) > len(normal):
+                line.append(
+                    f"{kind} AUC {roc_auc_score(np.concatenate([y for _, y in picked]), np.concatenate([s for s, _ in picked])):.3f}"
+                )
+        level = np.concatenate([s for s, _ in normal])
+        line.append(
+            f"normal mean {level.mean():.2f}, p95 {np.percentile(level, 95):.2f}, threshold {detector.threshold(eps[0][3]):.2f}"
+        )
+        print("  ".join(line))
+    print(f"normal episodes with a score above 0 ({len(spikes)}):")
+    for spike in spikes:
+        print("  " + spike)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--model", default="runs/rcnf")
+    parser.add_argument(
+        "--eval", default="runs/eval", type=Path, help="the evaluate --out folder (its scores/)"
+    )
+    parser.add_argument("--demos", default="data/libero10_demos.h5", type=Path)
+    parser.add_argument("--benchmark", default="data/libero_anomaly10.h5", type=Path)
+    parser.add_argument("--stride", type=int, default=8)
+    args = parser.parse_args()
+    detector = load(checkpoint_path(args.model))
+    cache = (
+        args.eval
+        / "scores"
+        / f"{detector_name(args.model)}-{scoring_fingerprint(detector, args.benchmark)}.npz"
+    )
+    if not cache.is_file():
+        raise SystemExit(f"error: no cached scores at {cache}; run `rcnf-gym evaluate` with this model first")
+    with np.load(cache) as data:
+        scores = {k: data[k] for k in data.files}
+    split_levels(detector, args.demos, args.stride)
+    per_task(detector, scores, args.benchmark)
+
+
+if __name__ == "__main__":
+    main()
