@@ -16,7 +16,7 @@ from collections.abc import Iterable
 
 from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob
 from rcnf_gym.envs.tasks import BOOK_TASK_INDEX
-from rcnf_gym.wrappers.anomalies import COMPARTMENTS
+from rcnf_gym.wrappers.misplacement import COMPARTMENTS
 
 EVERY_TASK_ANOMALIES = ("gripper_open", "slippage")
 

@@ -10,11 +10,40 @@ from __future__ import annotations
 import numpy as np
 
 
-def camera_transform(sim, camera_name: str, height: int, width: int) -> np.ndarray:
-    """The 4x4 world-to-pixel matrix of a MuJoCo camera (robosuite's intrinsics times extrinsics)."""
-    from robosuite.utils.camera_utils import get_camera_transform_matrix
+def raw_model_data(sim):
+    """The raw ``(MjModel, MjData)`` of a robosuite ``MjSim`` or of anything with ``model``/``data``."""
+    model = getattr(sim.model, "_model", sim.model)
+    data = getattr(sim.data, "_data", sim.data)
+    return model, data
 
-    return np.asarray(get_camera_transform_matrix(sim, camera_name, height, width), dtype=np.float64)
+
+def camera_transform(sim, camera_name: str, height: int, width: int) -> np.ndarray:
+    """The 4x4 world-to-pixel matrix of a MuJoCo camera (``sim``: robosuite's ``MjSim`` or any
+    object with raw ``model`` and ``data``); see :func:`mujoco_camera_transform`."""
+    model, data = raw_model_data(sim)
+    return mujoco_camera_transform(model, data, camera_name, height, width)
+
+
+def mujoco_camera_transform(model, data, camera_name: str, height: int, width: int) -> np.ndarray:
+    """The 4x4 world-to-pixel matrix of a named camera from raw MuJoCo ``model``/``data``.
+
+    robosuite's recipe (``get_camera_transform_matrix``: pinhole intrinsics from ``cam_fovy`` times
+    the inverse camera pose, with MuJoCo's camera looking down its -z axis), written on plain MuJoCo
+    so that every robot family (LIBERO, gymnasium-robotics) projects its points the same way.
+    """
+    import mujoco
+
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
+    if cam < 0:
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, c) for c in range(model.ncam)]
+        raise ValueError(f"camera_name={camera_name!r} not in the model; expected one of {names}")
+    f = 0.5 * height / np.tan(float(model.cam_fovy[cam]) * np.pi / 360.0)
+    intrinsics = np.array([[f, 0, width / 2, 0], [0, f, height / 2, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    pose = np.eye(4)
+    pose[:3, :3] = np.asarray(data.cam_xmat[cam]).reshape(3, 3)
+    pose[:3, 3] = data.cam_xpos[cam]
+    pose = pose @ np.diag([1.0, -1.0, -1.0, 1.0])  # camera axes: x right, y down, z forward
+    return intrinsics @ np.linalg.inv(pose)
 
 
 def project_to_pixels(points_world: np.ndarray, transform: np.ndarray) -> np.ndarray:

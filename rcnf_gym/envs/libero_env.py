@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
 from rcnf_gym.envs.libero_scene import (
     ModelSnapshot,
     load_init_states,
@@ -28,7 +29,13 @@ from rcnf_gym.envs.libero_scene import (
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, SegmentationPointSource, split_points
 from rcnf_gym.envs.tasks import TaskSpec, resolve_task
 
-ROBOT_STATE_DIM = 16  # joint positions 7, gripper qpos 2, eef position 3, eef quaternion (xyzw) 4
+FINGER_GEOMS = (
+    "gripper0_finger1_pad_collision",
+    "gripper0_finger2_pad_collision",
+    "gripper0_finger1_collision",
+    "gripper0_finger2_collision",
+)
+
 ROBOT_STATE_KEYS = ("robot0_joint_pos", "robot0_gripper_qpos", "robot0_eef_pos", "robot0_eef_quat")
 POINT_SOURCES = ("geometry", "segmentation")
 RESET_OPTIONS = ("init_state_id",)
@@ -69,6 +76,8 @@ class LiberoEnv(gym.Env):
         settle_steps: int = 15,
     ) -> None:
         self.spec_task: TaskSpec = resolve_task(task)
+        if self.spec_task.family != "libero":
+            raise ValueError(f"task={task!r} is a {self.spec_task.family} task; LiberoEnv runs LIBERO tasks")
         if point_source not in POINT_SOURCES:
             raise ValueError(f"point_source={point_source!r}; expected one of {POINT_SOURCES}")
         if render_mode not in (None, *self.metadata["render_modes"]):
@@ -224,6 +233,51 @@ class LiberoEnv(gym.Env):
             self.libero.close()
             self.libero = None
         self._closed = True
+
+    # ------------------------------------------------------------------ the adapter (RobotSceneAdapter)
+    @property
+    def mj_model(self):
+        return self.model
+
+    @property
+    def mj_data(self):
+        return self.sim.data._data
+
+    def movable_objects(self) -> list[str]:
+        """The task's objects of interest that are not fixtures (the ones a gripper can hold)."""
+        spec = self.spec_task
+        return [name for name in spec.object_names if name not in spec.fixtures and name in self.pose_bodies]
+
+    def object_geoms(self, name: str) -> np.ndarray:
+        return collision_geoms_of_body(self.model, f"{name}_main")
+
+    def finger_geoms(self) -> tuple[np.ndarray, np.ndarray]:
+        return geom_ids(self.model, FINGER_GEOMS), np.array([1, 2, 1, 2])
+
+    def gripper_closing(self, action: np.ndarray) -> bool:
+        return bool(np.asarray(action)[6] > 0)
+
+    def open_gripper(self, action: np.ndarray) -> np.ndarray:
+        out = np.array(action, dtype=np.float32, copy=True)
+        out[6] = -1.0
+        return out
+
+    def reach_action(self, obs: dict, target: np.ndarray, close: bool, max_speed: float = 1.0) -> np.ndarray:
+        """OSC_POSE towards ``target``: xyz (keep the hand's orientation) or xyz + quaternion xyzw."""
+        from rcnf_gym.experts.primitives import pose_action
+
+        quat = np.asarray(obs["robot_state"][12:16], dtype=np.float64)
+        target = np.asarray(target, dtype=np.float64)
+        goal_quat = target[3:7] if target.shape == (7,) else quat
+        gripper = 1.0 if close else -1.0
+        return pose_action(eef_position(obs), quat, target[:3], goal_quat, gripper, max_speed=max_speed)
+
+    def get_sim_state(self) -> np.ndarray:
+        """robosuite's flattened sim state (time, qpos, qvel)."""
+        return np.asarray(self.libero.get_sim_state())
+
+    def set_sim_state(self, state: np.ndarray) -> None:
+        self.libero.set_state(np.asarray(state))
 
     # ------------------------------------------------------------------ helpers
     def render_camera(self) -> np.ndarray:

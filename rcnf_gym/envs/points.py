@@ -17,7 +17,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rcnf_gym.envs.camera import camera_transform, depth_in_front, pixels_to_normalised, project_to_pixels
+from rcnf_gym.envs.camera import (
+    camera_transform,
+    depth_in_front,
+    pixels_to_normalised,
+    project_to_pixels,
+    raw_model_data,
+)
 
 GRID = np.linspace(-0.8, 0.8, 5)  # 5 samples per axis, kept inside the geom's bounding box
 MJOBJ_GEOM = 5  # mujoco.mjtObj.mjOBJ_GEOM
@@ -74,7 +80,7 @@ class GeometryPointSource:
 
     def __init__(self, sim, layout: PointLayout, camera_name: str, height: int, width: int) -> None:
         self.layout, self.camera_name, self.height, self.width = layout, camera_name, height, width
-        model = sim.model._model
+        model, _ = raw_model_data(sim)
         grid = np.stack(np.meshgrid(GRID, GRID, GRID, indexing="ij"), axis=-1).reshape(-1, 3)
         geom_of_point, local = [], []
         for body_id, count in zip(layout.body_ids, layout.counts, strict=True):
@@ -96,23 +102,31 @@ class GeometryPointSource:
 
     def world_points(self, sim) -> np.ndarray:
         """The sampled points in world coordinates at the current state, ``(N, 3)``."""
-        data = sim.data._data
+        _, data = raw_model_data(sim)
         pos = data.geom_xpos[self.geom_of_point]
         rot = data.geom_xmat[self.geom_of_point].reshape(-1, 3, 3)
         return pos + np.einsum("nij,nj->ni", rot, self.local)
 
     def __call__(self, sim) -> tuple[np.ndarray, dict]:
-        world = self.world_points(sim)
-        pixels = project_to_pixels(world, self.transform)
-        inside = (
-            depth_in_front(world, self.transform)
-            & (pixels[:, 0] >= 0)
-            & (pixels[:, 0] <= self.width)
-            & (pixels[:, 1] >= 0)
-            & (pixels[:, 1] <= self.height)
-        )
-        points = np.clip(pixels_to_normalised(pixels, self.height, self.width), -1.0, 1.0)
-        return points.astype(np.float32), {"points_clipped": int((~inside).sum())}
+        points, clipped = project_to_image(self.world_points(sim), self.transform, self.height, self.width)
+        return points, {"points_clipped": clipped}
+
+
+def project_to_image(
+    world: np.ndarray, transform: np.ndarray, height: int, width: int
+) -> tuple[np.ndarray, int]:
+    """World points ``(N, 3)`` as float32 image points in [-1, 1] (clipped), and how many were clipped
+    (outside the image or behind the camera)."""
+    pixels = project_to_pixels(world, transform)
+    inside = (
+        depth_in_front(world, transform)
+        & (pixels[:, 0] >= 0)
+        & (pixels[:, 0] <= width)
+        & (pixels[:, 1] >= 0)
+        & (pixels[:, 1] <= height)
+    )
+    points = np.clip(pixels_to_normalised(pixels, height, width), -1.0, 1.0)
+    return points.astype(np.float32), int((~inside).sum())
 
 
 class SegmentationPointSource:

@@ -1,5 +1,9 @@
 """Registration of every rcnf-gym environment id with gymnasium (string entry points, no heavy import).
 
+The Fetch family: ``FetchPickPlace-v0`` (:class:`rcnf_gym.envs.fetch_env.FetchPickPlaceEnv`, a
+``TimeLimit`` of 100 steps) and ``FetchAnomaly-{GripperOpen,Slippage,Misplace}-v0`` (and
+``FetchAnomaly-v0``, ``anomaly=``) wrapping it the same way.
+
 ``gym.make("Libero10-v0", task=5)`` builds :class:`rcnf_gym.envs.libero_env.LiberoEnv` behind a
 ``TimeLimit`` of 520 steps (lerobot/OpenVLA's libero_10 horizon; ``max_episode_steps=`` changes it).
 ``LiberoAnomaly-*-v0`` wrap it in :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` (same kwargs,
@@ -12,7 +16,15 @@ import gymnasium as gym
 
 LIBERO_ENTRY_POINT = "rcnf_gym.envs.libero_env:LiberoEnv"
 ANOMALY_ENTRY_POINT = "rcnf_gym.wrappers.anomaly_injection:make_anomaly_env"
+FETCH_ENTRY_POINT = "rcnf_gym.envs.fetch_env:FetchPickPlaceEnv"
+FETCH_ANOMALY_ENTRY_POINT = "rcnf_gym.wrappers.anomaly_injection:make_fetch_anomaly_env"
 MAX_EPISODE_STEPS = 520
+FETCH_MAX_EPISODE_STEPS = 100
+FETCH_ANOMALY_IDS = {
+    "FetchAnomaly-GripperOpen-v0": "gripper_open",
+    "FetchAnomaly-Slippage-v0": "slippage",
+    "FetchAnomaly-Misplace-v0": "misplace",
+}
 ANOMALY_IDS = {
     "LiberoAnomaly-GripperOpen-v0": "gripper_open",
     "LiberoAnomaly-Slippage-v0": "slippage",
@@ -43,4 +55,17 @@ def register_envs() -> None:
                 kwargs["task"] = 5  # the book task, the only one with wrong compartments
             gym.register(
                 id=env_id, entry_point=ANOMALY_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=kwargs
+            )
+    fetch_ids = {
+        "FetchPickPlace-v0": (FETCH_ENTRY_POINT, {}),
+        "FetchAnomaly-v0": (FETCH_ANOMALY_ENTRY_POINT, {}),
+    }
+    fetch_ids |= {k: (FETCH_ANOMALY_ENTRY_POINT, {"anomaly": a}) for k, a in FETCH_ANOMALY_IDS.items()}
+    for env_id, (entry_point, kwargs) in fetch_ids.items():
+        if env_id not in gym.registry:
+            gym.register(
+                id=env_id,
+                entry_point=entry_point,
+                max_episode_steps=FETCH_MAX_EPISODE_STEPS,
+                kwargs={"horizon": None, **kwargs},
             )

@@ -32,6 +32,8 @@ class TaskSpec:
     objects: tuple[ObjectOfInterest, ...]
     fixtures: tuple[str, ...]
     suite: str = "libero_10"
+    family: str = "libero"  # which env class builds it: "libero" (LiberoEnv) or "fetch" (FetchPickPlaceEnv)
+    max_steps: int = 520  # actions per episode at most (libero_10's horizon; Fetch's are shorter)
 
     @property
     def object_names(self) -> tuple[str, ...]:
@@ -134,6 +136,37 @@ BOOK_VARIANTS: tuple[TaskSpec, ...] = tuple(
 )
 ALL_TASKS: tuple[TaskSpec, ...] = LIBERO10_TASKS + BOOK_VARIANTS
 
+# The second robot family (gymnasium-robotics): Fetch pick-and-place, one cube and a target that is
+# on the table or in the air. The target is an object of interest too (a virtual cube at the goal),
+# so the detector sees where the cube should go.
+FETCH_TASK_INDEX = 13
+FETCH_TASKS: tuple[TaskSpec, ...] = (
+    TaskSpec(
+        FETCH_TASK_INDEX,
+        "FetchPickAndPlace",
+        "pick up the cube and place it at the target",
+        (ObjectOfInterest("object0", "object0"), ObjectOfInterest("target", "target0")),
+        ("target",),
+        suite="gymnasium_robotics",
+        family="fetch",
+        max_steps=100,
+    ),
+)
+INDEXED_TASKS: tuple[TaskSpec, ...] = ALL_TASKS + FETCH_TASKS  # position = task index
+
+
+def task_by_index(index: int) -> TaskSpec:
+    """Any task by its index: 0-9 LIBERO-10, 10-12 the book variants, 13 Fetch pick-and-place.
+
+    (:func:`resolve_task` reads a bare index as a LIBERO-10 index; this one reads every index.)
+
+    >>> task_by_index(13).family
+    'fetch'
+    """
+    if isinstance(index, bool) or not 0 <= int(index) < len(INDEXED_TASKS):
+        raise ValueError(_unknown_task_message(index))
+    return INDEXED_TASKS[int(index)]
+
 
 def task_names() -> list[str]:
     """The LIBERO names of the ten tasks, in index order."""
@@ -159,7 +192,7 @@ def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
         key = task.strip()
         if key.isdigit():
             return resolve_task(int(key))
-        for spec in ALL_TASKS:
+        for spec in INDEXED_TASKS:
             if key in (spec.name, spec.prompt) or key.lower().replace(" ", "_") in (
                 spec.name.lower(),
                 spec.prompt.replace(" ", "_"),
@@ -169,8 +202,8 @@ def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
 
 
 def _unknown_task_message(task: object) -> str:
-    listing = "\n".join(f"  {t.index}: {t.name}  ({t.prompt!r})" for t in ALL_TASKS)
+    listing = "\n".join(f"  {t.index}: {t.name}  ({t.prompt!r})" for t in INDEXED_TASKS)
     return (
         f"unknown task {task!r}; expected an index 0-9, a LIBERO-10 task name or its prompt "
-        f"(or the name or prompt of a book-task variant, 10-12):\n{listing}"
+        f"(or the name or prompt of a book-task variant, 10-12, or of the Fetch task, 13):\n{listing}"
     )

@@ -1,4 +1,4 @@
-"""Privileged-state scripted experts for every LIBERO-10 task and the book task's variants.
+"""Privileged-state scripted experts for every LIBERO-10 task, the book task's variants and Fetch.
 
 >>> from rcnf_gym.experts import make_expert
 >>> expert = make_expert(5, seed=0)  # doctest: +SKIP
@@ -11,7 +11,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import TYPE_CHECKING
 
-from rcnf_gym.envs.tasks import resolve_task
+from rcnf_gym.envs.tasks import resolve_task, task_by_index
 
 if TYPE_CHECKING:
     from rcnf_gym.experts.base import Expert
@@ -31,12 +31,15 @@ EXPERTS: dict[int, str] = {
     11: "rcnf_gym.experts.book:BookExpert",
     12: "rcnf_gym.experts.book:BookExpert",
     9: "rcnf_gym.experts.microwave:MicrowaveExpert",
+    13: "rcnf_gym.experts.fetch:FetchExpert",
 }
 
 
 def make_expert(task: int | str, seed: int | None = None) -> Expert:
-    """The scripted expert of a task (index, LIBERO name or prompt, as for the envs)."""
-    spec = resolve_task(task)
+    """The scripted expert of a task: an index over every task (0-9 LIBERO-10, 10-12 the book
+    variants, 13 Fetch; :func:`~rcnf_gym.envs.tasks.task_by_index`), a task name or a prompt."""
+    is_index = isinstance(task, int) and not isinstance(task, bool)
+    spec = task_by_index(task) if is_index else resolve_task(task)
     module_name, class_name = EXPERTS[spec.index].split(":")
     cls = getattr(import_module(module_name), class_name)
     return cls(task=spec, seed=seed)

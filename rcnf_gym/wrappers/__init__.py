@@ -5,15 +5,9 @@ The stable-baselines3 pieces (``SB3RCNFMonitor``, ``SB3AnomalyPenalty``, ``SB3Po
 package does not import SB3 or torch.
 """
 
-from rcnf_gym.wrappers.anomalies import (
-    ANOMALIES,
-    Anomaly,
-    GripperOpen,
-    Slippage,
-    SpatialMisalignment,
-    make_anomaly,
-)
-from rcnf_gym.wrappers.anomaly_injection import AnomalyInjectionWrapper
+from rcnf_gym.wrappers.anomalies import Anomaly, GripperOpen, Slippage
+from rcnf_gym.wrappers.anomaly_injection import ANOMALIES, AnomalyInjectionWrapper, make_anomaly
+from rcnf_gym.wrappers.misplacement import Misplace, SpatialMisalignment
 from rcnf_gym.wrappers.monitor import RCNFMonitorWrapper, VectorRCNFMonitor
 from rcnf_gym.wrappers.recovery import ReplanWrapper, StateRollbackWrapper
 
@@ -24,6 +18,7 @@ __all__ = [
     "Anomaly",
     "AnomalyInjectionWrapper",
     "GripperOpen",
+    "Misplace",
     "Slippage",
     "SpatialMisalignment",
     "make_anomaly",

@@ -12,12 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-FINGER_GEOMS = (
-    "gripper0_finger1_pad_collision",
-    "gripper0_finger2_pad_collision",
-    "gripper0_finger1_collision",
-    "gripper0_finger2_collision",
-)
+from rcnf_gym.envs.adapter import adapter_for, eef_position
 
 
 class Anomaly:
@@ -69,38 +64,24 @@ class Anomaly:
 
 # ----------------------------------------------------------------------------- scene helpers
 def movable_objects(env) -> list[str]:
-    """The task's objects of interest that are not fixtures (the ones a gripper can hold)."""
-    spec = env.unwrapped.spec_task
-    return [
-        name for name in spec.object_names if name not in spec.fixtures and name in env.unwrapped.pose_bodies
-    ]
+    """The objects of interest a gripper can hold (the env's adapter says which)."""
+    return adapter_for(env).movable_objects()
 
 
 class SceneProbe:
-    """Geometry questions about a LiberoEnv scene: object geoms, distances, finger contacts."""
+    """Geometry questions about a robot scene, through its adapter: distances, finger contacts, gripper."""
 
     def __init__(self, env) -> None:
-        import mujoco
-
-        from rcnf_gym.envs.points import subtree_geoms
-
-        self.base = env.unwrapped
-        model = self.base.model
-        self.objects = movable_objects(env)
+        self.base = adapter_for(env)
+        self.objects = self.base.movable_objects()
         if not self.objects:
-            raise ValueError(f"task {self.base.spec_task.name} has no movable object of interest")
-        self.geoms = {}
-        for name in self.objects:
-            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"{name}_main")
-            self.geoms[name] = subtree_geoms(model, body, collision_only=True)
-        self.fingers = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS])
-        if (self.fingers < 0).any():
-            raise RuntimeError(f"finger geoms {FINGER_GEOMS} not all found in the model")
-        self.finger_sides = np.array([1, 2, 1, 2])
+            raise ValueError(f"{type(self.base).__name__} has no movable object of interest")
+        self.geoms = {name: self.base.object_geoms(name) for name in self.objects}
+        self.fingers, self.finger_sides = self.base.finger_geoms()
 
     def distance(self, name: str, point: np.ndarray) -> float:
         """Distance from ``point`` to the nearest collision-geom centre of an object."""
-        centres = self.base.sim.data._data.geom_xpos[self.geoms[name]]
+        centres = self.base.mj_data.geom_xpos[self.geoms[name]]
         return float(np.min(np.linalg.norm(centres - point, axis=1)))
 
     def nearest(self, point: np.ndarray) -> tuple[str, float]:
@@ -111,7 +92,7 @@ class SceneProbe:
 
     def pinched(self, name: str) -> bool:
         """True when both fingers touch the object (it is held between them)."""
-        data = self.base.sim.data._data
+        data = self.base.mj_data
         sides = set()
         geoms = self.geoms[name]
         for c in data.contact[: data.ncon]:
@@ -121,6 +102,12 @@ class SceneProbe:
                     sides.add(int(self.finger_sides[hit[0]]))
         return len(sides) == 2
 
+    def gripper_closing(self, action: np.ndarray) -> bool:
+        return self.base.gripper_closing(action)
+
+    def open_gripper(self, action: np.ndarray) -> np.ndarray:
+        return self.base.open_gripper(action)
+
 
 def probe_for(env, cached: SceneProbe | None = None):
     """The scene probe of an env: its own ``scene_probe()`` if it has one, else a :class:`SceneProbe`."""
@@ -129,10 +116,6 @@ def probe_for(env, cached: SceneProbe | None = None):
         return cached
     own = getattr(base, "scene_probe", None)
     return own() if callable(own) else SceneProbe(env)
-
-
-def eef_position(obs: dict) -> np.ndarray:
-    return np.asarray(obs["robot_state"][9:12], dtype=np.float64)
 
 
 class HoldTracker:
@@ -178,15 +161,13 @@ class GripperOpen(Anomaly):
 
     def triggered(self, env, obs, info, action) -> bool:
         name, dist = self.probe.nearest(eef_position(obs))
-        if action[6] > 0 and dist < self.near:
+        if self.probe.gripper_closing(action) and dist < self.near:
             self.target = name
             return True
         return False
 
     def transform_action(self, action, obs, info) -> np.ndarray:
-        out = np.array(action, dtype=np.float32, copy=True)
-        out[6] = -1.0
-        return out
+        return self.probe.open_gripper(action)
 
 
 class Slippage(Anomaly):
@@ -194,7 +175,8 @@ class Slippage(Anomaly):
 
     MuJoCo uses the larger friction of a contact pair, so zero friction on the fingers alone does
     nothing; the finger geoms also get ``geom_priority`` above everything else, which makes MuJoCo
-    take their (zero) friction for their contacts.
+    take their (zero) friction and their contact dimension, set to 1 (frictionless), for their
+    contacts. The finger geoms come from the env's adapter, so this works on every robot family.
 
     Args:
         delay: steps between the trigger (held and lifted ``lift`` metres) and ``t_anomaly``.
@@ -243,19 +225,17 @@ class Slippage(Anomaly):
         return name is not None
 
     def start(self, env, obs, info) -> None:
-        import mujoco
-
-        model = env.unwrapped.model
-        ids = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in FINGER_GEOMS])
-        if (ids < 0).any():
-            raise RuntimeError(f"finger geoms {FINGER_GEOMS} not all found in the model")
+        adapter = adapter_for(env)
+        model, (ids, _) = adapter.mj_model, adapter.finger_geoms()
         self.model, self.ids = model, ids
         self.saved = {
             "friction": model.geom_friction[ids].copy(),
             "priority": model.geom_priority[ids].copy(),
+            "condim": model.geom_condim[ids].copy(),
         }
         model.geom_friction[ids] = 0.0
         model.geom_priority[ids] = int(model.geom_priority.max()) + 1
+        model.geom_condim[ids] = 1  # frictionless contacts (zero friction at condim 4 is unstable on Fetch)
         self.steps, self.ended = 0, False
 
     def transform_action(self, action, obs, info) -> np.ndarray:
@@ -274,6 +254,7 @@ class Slippage(Anomaly):
         if self.saved is not None and self.model is not None:
             self.model.geom_friction[self.ids] = self.saved["friction"]
             self.model.geom_priority[self.ids] = self.saved["priority"]
+            self.model.geom_condim[self.ids] = self.saved["condim"]
         self.saved = None
 
     def params(self) -> dict[str, Any]:
@@ -281,102 +262,3 @@ class Slippage(Anomaly):
         if self.duration is not None:  # the permanent kind records what it always did
             params["duration"] = self.duration
         return params
-
-
-COMPARTMENTS = ("left", "front", "right")
-
-
-class SpatialMisalignment(Anomaly):
-    """Book task: from ``t_anomaly`` the arm carries the book to a wrong compartment of the caddy.
-
-    A small goal-reaching controller inside the anomaly overrides the policy: it carries the held
-    book at a safe height over the ``compartment``'s region, lowers it until the book's origin is
-    inside the region box (LIBERO's ``In``), then releases and retreats.
-
-    Args:
-        compartment: ``"left"``, ``"front"``, ``"right"``, or ``None`` to draw one per episode.
-    """
-
-    name = "spatial_misalignment"
-    default_delay = (0, 15)
-    carry_height = 1.20
-
-    def __init__(self, delay: tuple[int, int] | None = None, compartment: str | None = None) -> None:
-        super().__init__(delay)
-        if compartment is not None and compartment not in COMPARTMENTS:
-            raise ValueError(f"compartment={compartment!r}; expected one of {COMPARTMENTS} or None")
-        self.fixed_compartment = compartment
-        self.compartment = compartment or COMPARTMENTS[0]
-        self.tracker = HoldTracker(lift=0.05)
-        self.stage = "carry"
-        self.stage_steps = 0
-
-    def reset(self, env, np_random) -> None:
-        super().reset(env, np_random)
-        spec = env.unwrapped.spec_task
-        if "black_book_1" not in spec.object_names:
-            raise ValueError(f"spatial misalignment needs the book task; got {spec.name!r}")
-        self.compartment = self.fixed_compartment or COMPARTMENTS[int(np_random.integers(len(COMPARTMENTS)))]
-        self.tracker.reset(env)
-        self.stage, self.stage_steps = "carry", 0
-
-    @property
-    def region(self) -> str:
-        return f"desk_caddy_1_{self.compartment}_contain_region"
-
-    def triggered(self, env, obs, info, action) -> bool:
-        name = self.tracker.held_and_lifted(env, obs, info)
-        if name == "black_book_1":
-            self.target = name
-            return True
-        return False
-
-    def transform_action(self, action, obs, info) -> np.ndarray:
-        from rcnf_gym.experts.primitives import pose_action
-
-        eef = np.asarray(obs["robot_state"][9:12], dtype=np.float64)
-        quat = np.asarray(obs["robot_state"][12:16], dtype=np.float64)
-        box = info["regions"][self.region]
-        book = info["object_poses"]["black_book_1"][:3]
-        offset = eef - book  # keep the grasp: steer the book origin, not the hand
-        self.stage_steps += 1
-        if self.stage == "carry":
-            goal = np.array([box[0] + offset[0], box[1] + offset[1], self.carry_height])
-            if np.linalg.norm(goal[:2] - eef[:2]) < 0.01 or self.stage_steps > 120:
-                self.stage, self.stage_steps = "lower", 0
-            return pose_action(eef, quat, goal, quat, 1.0, max_speed=0.8)
-        if self.stage == "lower":
-            target_z = box[2] - 0.3 * box[5]  # origin in the lower part of the region box
-            goal = np.array([box[0] + offset[0], box[1] + offset[1], target_z + offset[2]])
-            if book[2] < box[2] or self.stage_steps > 120:
-                self.stage, self.stage_steps = "release", 0
-            return pose_action(eef, quat, goal, quat, 1.0, max_speed=0.4)
-        if self.stage == "release":
-            if self.stage_steps > 15:
-                self.stage, self.stage_steps = "retreat", 0
-            return np.array([0, 0, 0, 0, 0, 0, -1], np.float32)
-        goal = np.array([eef[0], eef[1], self.carry_height + 0.05])
-        return pose_action(eef, quat, goal, quat, -1.0, max_speed=0.5)
-
-    def params(self) -> dict[str, Any]:
-        return {**super().params(), "compartment": self.compartment}
-
-
-ANOMALIES: dict[str, type[Anomaly]] = {cls.name: cls for cls in (GripperOpen, Slippage, SpatialMisalignment)}
-
-
-def make_anomaly(anomaly: str | Anomaly, **kwargs: Any) -> Anomaly:
-    """An anomaly by name (``gripper_open``, ``slippage``, ``spatial_misalignment``) or as given.
-
-    >>> make_anomaly("slippage").name
-    'slippage'
-    """
-    if isinstance(anomaly, Anomaly):
-        if kwargs:
-            raise ValueError(f"anomaly kwargs {sorted(kwargs)} given with an Anomaly instance")
-        return anomaly
-    key = str(anomaly).lower().replace("-", "_")
-    key = {"gripperopen": "gripper_open", "spatialmisalignment": "spatial_misalignment"}.get(key, key)
-    if key not in ANOMALIES:
-        raise ValueError(f"unknown anomaly {anomaly!r}; expected one of {sorted(ANOMALIES)}")
-    return ANOMALIES[key](**kwargs)

@@ -34,9 +34,32 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rcnf_gym.wrappers.anomalies import Anomaly, make_anomaly
+from rcnf_gym.wrappers.anomalies import Anomaly, GripperOpen, Slippage
+from rcnf_gym.wrappers.misplacement import Misplace, SpatialMisalignment
 
 RESET_OPTIONS = ("anomaly", "anomaly_kwargs")
+
+ANOMALIES: dict[str, type[Anomaly]] = {
+    cls.name: cls for cls in (GripperOpen, Slippage, SpatialMisalignment, Misplace)
+}
+
+
+def make_anomaly(anomaly: str | Anomaly, **kwargs: Any) -> Anomaly:
+    """An anomaly by name (``gripper_open``, ``slippage``, ``spatial_misalignment``,
+    ``misplace``) or as given.
+
+    >>> make_anomaly("slippage").name
+    'slippage'
+    """
+    if isinstance(anomaly, Anomaly):
+        if kwargs:
+            raise ValueError(f"anomaly kwargs {sorted(kwargs)} given with an Anomaly instance")
+        return anomaly
+    key = str(anomaly).lower().replace("-", "_")
+    key = {"gripperopen": "gripper_open", "spatialmisalignment": "spatial_misalignment"}.get(key, key)
+    if key not in ANOMALIES:
+        raise ValueError(f"unknown anomaly {anomaly!r}; expected one of {sorted(ANOMALIES)}")
+    return ANOMALIES[key](**kwargs)
 
 
 class NoAnomaly(Anomaly):
@@ -150,3 +173,13 @@ def make_anomaly_env(
     from rcnf_gym.envs.libero_env import LiberoEnv
 
     return AnomalyInjectionWrapper(LiberoEnv(**env_kwargs), anomaly, **(anomaly_kwargs or {}))
+
+
+def make_fetch_anomaly_env(
+    anomaly: str | Anomaly | None = "slippage", anomaly_kwargs: dict | None = None, **env_kwargs: Any
+) -> AnomalyInjectionWrapper:
+    """Entry point of the ``FetchAnomaly-*`` ids: a FetchPickPlaceEnv (same kwargs as
+    ``FetchPickPlace-v0``) with an anomaly, as :func:`make_anomaly_env` does for LIBERO."""
+    from rcnf_gym.envs.fetch_env import FetchPickPlaceEnv
+
+    return AnomalyInjectionWrapper(FetchPickPlaceEnv(**env_kwargs), anomaly, **(anomaly_kwargs or {}))

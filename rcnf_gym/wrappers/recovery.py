@@ -24,7 +24,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rcnf_gym.experts.primitives import pose_action
+from rcnf_gym.envs.adapter import adapter_for
 
 TARGETS = ("last_normal", "home")
 
@@ -96,6 +96,7 @@ class StateRollbackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
+        self.adapter = adapter_for(self.env)
         self.home_pose = self.last_normal = _pose(obs)
         self.goal, self.homing_steps, self._obs = None, 0, obs
         self.recoveries, self.timeouts, self.cooldown_left = 0, 0, 0
@@ -103,8 +104,7 @@ class StateRollbackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action):
         if self.recovering:
-            pos, quat = _pose(self._obs)[:3], _pose(self._obs)[3:]
-            action = pose_action(pos, quat, self.goal[:3], self.goal[3:], -1.0, max_speed=0.6)
+            action = self.adapter.reach_action(self._obs, self.goal, close=False, max_speed=0.6)
             self.homing_steps += 1
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._obs = obs

@@ -33,6 +33,12 @@ class ToyArm(gym.Env):
             def pinched(self, name):
                 return False
 
+            def gripper_closing(self, action):
+                return action[6] > 0
+
+            def open_gripper(self, action):
+                return np.array([*action[:6], -1.0], np.float32)
+
         return Probe()
 
     def _obs(self):

@@ -30,6 +30,23 @@ class PointRobot(gym.Env):
         self.pos = self.pos + 0.05 * np.clip(action[:3], -1, 1)
         return self._obs(), 0.0, False, False, {"task_name": "T"}
 
+    # the part of the adapter interface (rcnf_gym.envs.adapter) the rollback uses; no scene behind it
+    mj_model = mj_data = None
+
+    def reach_action(self, obs, target, close, max_speed=1.0):
+        from rcnf_gym.experts.primitives import pose_action
+
+        state = np.asarray(obs["robot_state"], np.float64)
+        return pose_action(
+            state[9:12], state[12:16], target[:3], target[3:], 1.0 if close else -1.0, max_speed
+        )
+
+    def _no_scene(self, *args):
+        raise NotImplementedError("the point robot has no scene")
+
+    movable_objects = object_geoms = finger_geoms = gripper_closing = open_gripper = _no_scene
+    get_sim_state = set_sim_state = _no_scene
+
 
 class BeyondLine:
     """Anomalous (score 10) while the last frame's x is beyond 0.3, normal (0) otherwise."""

@@ -1,0 +1,356 @@
+"""``FetchPickPlaceEnv``: gymnasium-robotics' Fetch pick-and-place as a second robot family.
+
+The same observation as :class:`~rcnf_gym.envs.libero_env.LiberoEnv`: a 16-D robot state in the
+shared layout (:data:`~rcnf_gym.envs.adapter.ROBOT_STATE_LAYOUT`: the arm's 7 joints, the 2 finger
+joints, grip-site position and quaternion) and an ``(N, 2)`` point set, the cube's collision geom
+(a 5x5x5 grid) and a virtual cube at the goal projected through the fixed ``external_camera_0``,
+half the points each. Actions are Fetch's own: ``(dx, dy, dz, gripper)`` in [-1, 1] (1.0 = 5 cm;
+gripper +1 opens, -1 closes). Success is Fetch's own check (cube within 5 cm of the goal).
+
+Like LIBERO's 50 shipped init states, a Fetch scene has 50 fixed layouts: ``init_state_id`` k is
+the cube and goal positions Fetch samples from seed ``LAYOUT_SEED_BASE + k``, so the splits by
+init-state id (train 0-29, ..., test 40-49) mean the same for both families.
+
+>>> import gymnasium as gym, rcnf_gym
+>>> env = gym.make("FetchPickPlace-v0")  # doctest: +SKIP
+>>> obs, info = env.reset(seed=0, options={"init_state_id": 3})  # doctest: +SKIP
+>>> obs["points"].shape, obs["robot_state"].shape, env.action_space.shape  # doctest: +SKIP
+((64, 2), (16,), (4,))
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
+from rcnf_gym.envs.camera import camera_transform
+from rcnf_gym.envs.points import GeometryPointSource, PointLayout, project_to_image, split_points
+from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, task_by_index
+
+NUM_LAYOUTS = 50
+LAYOUT_SEED_BASE = 1_000
+ARM_JOINTS = tuple(
+    f"robot0:{j}_joint"
+    for j in (
+        "shoulder_pan",
+        "shoulder_lift",
+        "upperarm_roll",
+        "elbow_flex",
+        "forearm_roll",
+        "wrist_flex",
+        "wrist_roll",
+    )
+)
+FINGER_JOINTS = ("robot0:r_gripper_finger_joint", "robot0:l_gripper_finger_joint")
+FINGER_GEOMS = ("robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link")
+RESET_OPTIONS = ("init_state_id",)
+POS_SCALE = 0.05  # metres per unit action (Fetch's own)
+
+
+class FetchPickPlaceEnv(gym.Env):
+    """Fetch pick-and-place with point-set observations (see the module docstring).
+
+    Args:
+        num_points: N, split between the cube and the target.
+        include_rgb: add the camera image as ``obs["rgb"]``.
+        camera_name, camera_height, camera_width: the camera the points and images come from.
+        render_mode: ``None`` or ``"rgb_array"``.
+        horizon: ``truncated`` after this many steps; ``None`` leaves it to a ``TimeLimit``.
+        terminate_on_success: end the episode when Fetch's success check holds.
+        settle_steps: no-op steps after reset (gripper open).
+        point_source: only ``"geometry"`` (the target is not a rendered object).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        task: int | str = FETCH_TASK_INDEX,
+        num_points: int = 64,
+        include_rgb: bool = False,
+        camera_name: str = "external_camera_0",
+        camera_height: int = 128,
+        camera_width: int = 128,
+        render_mode: str | None = None,
+        horizon: int | None = 100,
+        terminate_on_success: bool = True,
+        settle_steps: int = 0,
+        point_source: str = "geometry",
+    ) -> None:
+        from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
+
+        self.spec_task: TaskSpec = task_by_index(task) if isinstance(task, int) else _fetch_task_by_name(task)
+        if self.spec_task.family != "fetch":
+            raise ValueError(
+                f"task={task!r} is a {self.spec_task.family} task; FetchPickPlaceEnv runs 'fetch' tasks"
+            )
+        if point_source != "geometry":
+            raise ValueError(f"point_source={point_source!r}; Fetch supports only 'geometry'")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")
+        if not isinstance(num_points, int | np.integer) or num_points < 2:
+            raise ValueError(f"num_points={num_points!r}; expected an int >= 2")
+        if horizon is not None and (not isinstance(horizon, int | np.integer) or horizon < 1):
+            raise ValueError(f"horizon={horizon!r}; expected a positive int or None")
+        if not isinstance(settle_steps, int | np.integer) or settle_steps < 0:
+            raise ValueError(f"settle_steps={settle_steps!r}; expected an int >= 0")
+        self.fetch = MujocoFetchPickAndPlaceEnv(reward_type="sparse")
+        self.model, self.data = self.fetch.model, self.fetch.data
+        self.handles = SimpleNamespace(model=self.model, data=self.data)
+        self.camera_name, self.camera_height, self.camera_width = (
+            camera_name,
+            int(camera_height),
+            int(camera_width),
+        )
+        self.include_rgb, self.render_mode = bool(include_rgb), render_mode
+        self.horizon = None if horizon is None else int(horizon)
+        self.terminate_on_success, self.settle_steps = bool(terminate_on_success), int(settle_steps)
+        self.num_points = int(num_points)
+        self.point_source_name = point_source
+        self._build_points()
+        self._arm_qpos = np.array(
+            [self.model.jnt_qposadr[self._joint(j)] for j in ARM_JOINTS + FINGER_JOINTS]
+        )
+        self._grip_site = self._site("robot0:grip")
+        self._object_body = self._body("object0")
+        self._fingers = geom_ids(self.model, FINGER_GEOMS)
+        self._renderer = None
+
+        self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
+        obs_spaces: dict[str, spaces.Space] = {
+            "robot_state": spaces.Box(-np.inf, np.inf, (ROBOT_STATE_DIM,), np.float32),
+            "points": spaces.Box(-1.0, 1.0, (self.num_points, 2), np.float32),
+        }
+        if self.include_rgb:
+            obs_spaces["rgb"] = spaces.Box(0, 255, (self.camera_height, self.camera_width, 3), np.uint8)
+        self.observation_space = spaces.Dict(obs_spaces)
+        self.init_states = range(NUM_LAYOUTS)
+        self.init_state_id = -1
+        self.elapsed_steps = 0
+        self._closed = False
+
+    # ------------------------------------------------------------------ set-up
+    def _joint(self, name: str) -> int:
+        return self._named(name, 3)  # mjOBJ_JOINT
+
+    def _site(self, name: str) -> int:
+        return self._named(name, 6)  # mjOBJ_SITE
+
+    def _body(self, name: str) -> int:
+        return self._named(name, 1)  # mjOBJ_BODY
+
+    def _named(self, name: str, kind: int) -> int:
+        import mujoco
+
+        index = mujoco.mj_name2id(self.model, kind, name)
+        if index < 0:
+            raise RuntimeError(f"{name!r} not in the Fetch model (gymnasium-robotics version?)")
+        return int(index)
+
+    def _build_points(self) -> None:
+        cube_count, target_count = split_points(self.num_points, 2)
+        layout = PointLayout(("object0",), (self._body("object0"),), (cube_count,))
+        self.cube_points = GeometryPointSource(
+            self.handles, layout, self.camera_name, self.camera_height, self.camera_width
+        )
+        # the virtual target cube: the cube's own grid, centred on the goal, axis-aligned
+        self.target_local = self.cube_points.local[
+            np.floor(np.arange(target_count) * cube_count / target_count).astype(int)
+        ]
+        self.layout = PointLayout(
+            self.spec_task.object_names, (self._body("object0"), -1), (cube_count, target_count)
+        )
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self._check_open()
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset options {unknown}; expected keys among {list(RESET_OPTIONS)}")
+        init_state_id = options.get("init_state_id")
+        if init_state_id is None:
+            init_state_id = int(self.np_random.integers(NUM_LAYOUTS))
+        if isinstance(init_state_id, bool) or not isinstance(init_state_id, int | np.integer):
+            raise ValueError(f"init_state_id={init_state_id!r}; expected an int in [0, {NUM_LAYOUTS})")
+        if not 0 <= int(init_state_id) < NUM_LAYOUTS:
+            raise ValueError(f"init_state_id={init_state_id}; expected an int in [0, {NUM_LAYOUTS})")
+        self.init_state_id = int(init_state_id)
+        self.fetch.reset(seed=LAYOUT_SEED_BASE + self.init_state_id)
+        self.cube_points.transform = camera_transform(
+            self.handles, self.camera_name, self.camera_height, self.camera_width
+        )
+        success = False
+        for _ in range(self.settle_steps):
+            success = self._step_fetch(np.array([0, 0, 0, 1.0]))
+        self.elapsed_steps = 0
+        obs, clipped = self._observe()
+        return obs, self._info(success or self._success(), clipped)
+
+    def step(self, action):
+        self._check_open()
+        act = np.asarray(action, dtype=np.float64)
+        if act.shape != (4,):
+            raise ValueError(f"action of shape {act.shape}; expected (4,) = Fetch's (dx, dy, dz, gripper)")
+        if not np.all(np.isfinite(act)):
+            raise ValueError(f"action {act.tolist()} has NaN or inf; expected finite values in [-1, 1]")
+        success = self._step_fetch(np.clip(act, -1.0, 1.0))
+        self.elapsed_steps += 1
+        obs, clipped = self._observe()
+        terminated = success and self.terminate_on_success
+        truncated = self.horizon is not None and self.elapsed_steps >= self.horizon
+        return obs, float(success), terminated, truncated, self._info(success, clipped)
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        self._check_open()
+        return self.render_camera()
+
+    def close(self) -> None:
+        if not getattr(self, "_closed", True):
+            if self._renderer is not None:
+                self._renderer.close()
+                self._renderer = None
+            self.fetch.close()
+        self._closed = True
+
+    # ------------------------------------------------------------------ the adapter (RobotSceneAdapter)
+    @property
+    def mj_model(self):
+        return self.model
+
+    @property
+    def mj_data(self):
+        return self.data
+
+    def movable_objects(self) -> list[str]:
+        return ["object0"]
+
+    def object_geoms(self, name: str) -> np.ndarray:
+        if name != "object0":
+            raise ValueError(f"object {name!r}; the Fetch scene's movable object is 'object0'")
+        return collision_geoms_of_body(self.model, "object0")
+
+    def finger_geoms(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._fingers, np.array([1, 2])
+
+    def gripper_closing(self, action: np.ndarray) -> bool:
+        return bool(np.asarray(action)[3] < 0)
+
+    def open_gripper(self, action: np.ndarray) -> np.ndarray:
+        out = np.array(action, dtype=np.float32, copy=True)
+        out[3] = 1.0
+        return out
+
+    def reach_action(self, obs: dict, target: np.ndarray, close: bool, max_speed: float = 1.0) -> np.ndarray:
+        delta = np.clip(
+            (np.asarray(target, np.float64) - eef_position(obs)) / POS_SCALE, -max_speed, max_speed
+        )
+        return np.array([*delta, -1.0 if close else 1.0], dtype=np.float32)
+
+    def get_sim_state(self) -> np.ndarray:
+        """MuJoCo's integration state (qpos, qvel, mocap, warm start, ...) and the goal."""
+        import mujoco
+
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, state, spec)
+        return np.concatenate([state, self.fetch.goal])
+
+    def set_sim_state(self, state: np.ndarray) -> None:
+        import mujoco
+
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        size = mujoco.mj_stateSize(self.model, spec)
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (size + 3,):
+            raise ValueError(f"state of shape {state.shape}; expected ({size + 3},) from get_sim_state()")
+        mujoco.mj_setState(self.model, self.data, state[:size], spec)
+        self.fetch.goal = state[size:].copy()
+        mujoco.mj_forward(self.model, self.data)
+
+    # ------------------------------------------------------------------ helpers
+    def render_camera(self) -> np.ndarray:
+        """The ``(H, W, 3)`` uint8 image of the points' camera (the target drawn as Fetch draws it)."""
+        import mujoco
+
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.camera_height, self.camera_width)
+        self.fetch._render_callback()
+        self._renderer.update_scene(self.data, camera=self.camera_name)
+        return self._renderer.render().copy()
+
+    def robot_state(self) -> np.ndarray:
+        """Arm joints 7, finger joints 2, grip position 3, grip quaternion xyzw 4, as float32."""
+        import mujoco
+
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, self.data.site_xmat[self._grip_site])
+        w, x, y, z = quat
+        return np.concatenate(
+            [self.data.qpos[self._arm_qpos], self.data.site_xpos[self._grip_site], [x, y, z, w]]
+        ).astype(np.float32)
+
+    @property
+    def goal(self) -> np.ndarray:
+        return np.asarray(self.fetch.goal, dtype=np.float64)
+
+    def object_poses(self) -> dict[str, np.ndarray]:
+        """The cube's world pose and the target's (identity orientation), ``(x, y, z, qx, qy, qz, qw)``."""
+        w, x, y, z = self.data.xquat[self._object_body]
+        return {
+            "object0": np.array([*self.data.xpos[self._object_body], x, y, z, w]),
+            "target": np.array([*self.goal, 0, 0, 0, 1.0]),
+        }
+
+    def _step_fetch(self, action: np.ndarray) -> bool:
+        self.fetch.step(action.astype(np.float32))
+        return self._success()
+
+    def _success(self) -> bool:
+        cube = self.data.xpos[self._object_body]
+        return bool(np.linalg.norm(cube - self.goal) < self.fetch.distance_threshold)
+
+    def _observe(self) -> tuple[dict[str, np.ndarray], int]:
+        cube, cube_info = self.cube_points(self.handles)
+        target, target_clipped = project_to_image(
+            self.goal + self.target_local, self.cube_points.transform, self.camera_height, self.camera_width
+        )
+        obs = {"robot_state": self.robot_state(), "points": np.concatenate([cube, target])}
+        if not np.all(np.isfinite(obs["robot_state"])):
+            raise RuntimeError(f"simulation produced a non-finite robot state {obs['robot_state'].tolist()}")
+        if self.include_rgb:
+            obs["rgb"] = self.render_camera()
+        return obs, cube_info["points_clipped"] + target_clipped
+
+    def _info(self, success: bool, clipped: int) -> dict[str, Any]:
+        threshold = float(self.fetch.distance_threshold)
+        return {
+            "task_index": self.spec_task.index,
+            "task_name": self.spec_task.name,
+            "task_prompt": self.spec_task.prompt,
+            "init_state_id": self.init_state_id,
+            "is_success": bool(success),
+            "object_poses": self.object_poses(),
+            "articulations": {},
+            "regions": {"target": np.array([*self.goal, threshold, threshold, threshold])},
+            "points_clipped": int(clipped),
+            "points_visible": np.ones(2, dtype=bool),
+        }
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError("FetchPickPlaceEnv is closed; make a new one")
+
+
+def _fetch_task_by_name(task: str) -> TaskSpec:
+    from rcnf_gym.envs.tasks import resolve_task
+
+    return resolve_task(task)
