@@ -104,24 +104,29 @@ def _show_episode(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     """Score a benchmark file (or, with --live, live rollouts) with each detector; print and write
     Table 1/2, per-episode stats, plots."""
-    if args.live:
-        from rcnf_gym.data.collect import parse_tasks
-        from rcnf_gym.eval.live import evaluate_live
+    from rcnf_gym.eval.backends import make_backend
 
-        env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
-        evaluate_live(
-            args.detectors,
-            args.out,
-            tasks=parse_tasks(args.tasks),
-            episodes=args.episodes,
-            num_envs=args.num_envs,
-            max_steps=args.max_steps,
-            env_kwargs=env_kwargs,
-        )
-    else:
-        from rcnf_gym.eval.evaluate import evaluate
+    backend = make_backend(args.backend, workers=args.workers, address=args.ray_address)
+    with backend:
+        if args.live:
+            from rcnf_gym.data.collect import parse_tasks
+            from rcnf_gym.eval.live import evaluate_live
 
-        evaluate(args.benchmark, args.detectors, args.out)
+            env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
+            evaluate_live(
+                args.detectors,
+                args.out,
+                tasks=parse_tasks(args.tasks),
+                episodes=args.episodes,
+                num_envs=args.num_envs,
+                max_steps=args.max_steps,
+                env_kwargs=env_kwargs,
+                backend=backend,
+            )
+        else:
+            from rcnf_gym.eval.evaluate import evaluate
+
+            evaluate(args.benchmark, args.detectors, args.out, backend=backend, chunk_size=args.chunk_size)
     print((Path(args.out) / "results.md").read_text())
     print(f"plots and results.json in {args.out}")
     return 0
@@ -188,6 +193,31 @@ def build_parser() -> argparse.ArgumentParser:
         "--detectors", nargs="+", required=True, help="run directories (with model.pt) or checkpoint files"
     )
     p.add_argument("--out", default="runs/eval")
+    dist = p.add_argument_group(
+        "backend", "where scoring (offline) or the tasks' rollouts (--live) run; results are the same"
+    )
+    dist.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: this process, or --workers processes; ray: Ray tasks (pip install 'rcnf-gym[ray]')",
+    )
+    dist.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local: worker processes (default 1: this process); ray: tasks in flight (default: all "
+        "the cluster's CPUs; also the CPUs of a local instance started here)",
+    )
+    dist.add_argument(
+        "--ray-address",
+        default=None,
+        help="ray.init address: 'auto' (the cluster `ray start` runs), HOST:6379 or ray://HOST:10001; "
+        "default: a running local cluster, else a new local instance",
+    )
+    dist.add_argument(
+        "--chunk-size", type=int, default=None, help="offline: episodes per unit (default ~4 units a worker)"
+    )
     live = p.add_argument_group(
         "live", "--live: roll the build-benchmark jobs out in a vector env instead of reading --benchmark"
     )

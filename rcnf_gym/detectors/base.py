@@ -119,6 +119,22 @@ def load(path: str | os.PathLike) -> Detector:
     return _resolve(ckpt["kind"]).from_checkpoint(ckpt)
 
 
+def from_bytes(data: bytes) -> Detector:
+    """A detector from a checkpoint file's content (:meth:`Detector.to_bytes`, or the bytes of a
+    ``model.pt``), checked as :func:`read_checkpoint` checks a file."""
+    import io
+
+    import torch
+
+    try:
+        ckpt = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise CheckpointError(f"not a readable detector checkpoint: {type(e).__name__}: {e}") from e
+    if not isinstance(ckpt, Mapping) or any(k not in ckpt for k in REQUIRED_KEYS):
+        raise CheckpointError(f"not a detector checkpoint: needs keys {REQUIRED_KEYS}")
+    return _resolve(ckpt["kind"]).from_checkpoint(dict(ckpt))
+
+
 class Detector(abc.ABC):
     """Base class of every detector: fit, score, calibrate, threshold, save, load.
 
@@ -215,11 +231,11 @@ class Detector(abc.ABC):
             raise KeyError(f"no threshold for task {task!r}; calibrated tasks: {sorted(self.thresholds)}")
         return self.thresholds[key]
 
-    def save(self, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:
-        """Write the detector to one self-contained checkpoint file, atomically (``extra``: more entries)."""
+    def full_checkpoint(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """Everything :meth:`save` writes: the common keys and the detector's own entries."""
         from rcnf_gym import __version__
 
-        ckpt = {
+        return {
             **(extra or {}),
             "vocabulary": None,
             "normalization": None,
@@ -230,7 +246,21 @@ class Detector(abc.ABC):
             "calibration": dict(self.calibration),
             "package_version": __version__,
         }
-        return atomic_torch_save(ckpt, path)
+
+    def save(self, path: str | os.PathLike, extra: Mapping[str, Any] | None = None) -> Path:
+        """Write the detector to one self-contained checkpoint file, atomically (``extra``: more entries)."""
+        return atomic_torch_save(self.full_checkpoint(extra), path)
+
+    def to_bytes(self) -> bytes:
+        """The checkpoint file's content, in memory (what :func:`from_bytes` reads): how a detector
+        travels to worker processes and cluster nodes."""
+        import io
+
+        import torch
+
+        buffer = io.BytesIO()
+        torch.save(self.full_checkpoint(), buffer)
+        return buffer.getvalue()
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Detector:

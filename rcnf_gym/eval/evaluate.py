@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,6 +17,9 @@ from rcnf_gym.eval.metrics import EpisodeScores, summarize
 from rcnf_gym.eval.offline import score_benchmark
 from rcnf_gym.eval.report import plot_roc_pr, plot_score_curves, write_report
 from rcnf_gym.wrappers.monitor import detector_window
+
+if TYPE_CHECKING:
+    from rcnf_gym.eval.backends import Backend
 
 BOOK_TASK_NAME = "STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_back_compartment_of_the_caddy"
 
@@ -130,16 +134,21 @@ def evaluate(
     out_dir: str | Path,
     progress: bool = True,
     cache: str | Path | None = "default",
+    backend: Backend | None = None,
+    chunk_size: int | None = None,
 ) -> dict:
     """Score the benchmark with each detector; write tables, JSON and plots to ``out_dir``.
 
     Per-frame scores are cached in ``cache`` (default ``out_dir/scores``; ``None``: no cache) under
     the detector's :func:`scoring_fingerprint`, so re-evaluating after a re-calibration, or with one
-    more detector, scores only what changed.
+    more detector, scores only what changed. ``backend`` (:func:`~rcnf_gym.eval.backends.make_backend`;
+    default: this process) scores the episodes on its workers, ``chunk_size`` episodes a unit (default
+    about four units per worker); the scores, and so every output file, are the same as here.
     """
     from tqdm import tqdm
 
     from rcnf_gym.detectors import load
+    from rcnf_gym.eval.offline import distributed_scores
 
     cache_dir = Path(out_dir) / "scores" if cache == "default" else (None if cache is None else Path(cache))
     scored, warmups, ablations = {}, {}, []
@@ -148,16 +157,20 @@ def evaluate(
         detector = load(checkpoint_path(path))
         fingerprint = scoring_fingerprint(detector, benchmark)
         cached = _cached_scores(cache_dir, name, fingerprint)
-        desc = f"{'cached' if cached is not None else 'score'} {name}"
+        fresh = cached is None
+        if fresh and backend is not None and not backend.in_process:
+            with tqdm(desc=f"score {name} ({backend})", unit="ep", disable=not progress) as bar:
+                cached = distributed_scores(detector, benchmark, backend, chunk_size, on_episodes=bar.update)
+        desc = f"{'cached' if not fresh else 'score'} {name}"
         scored[name] = list(
             tqdm(
                 score_benchmark(detector, benchmark, cached=cached),
                 desc=desc,
                 unit="ep",
-                disable=not progress,
+                disable=not progress or cached is not None,
             )
         )
-        if cached is None and cache_dir is not None:
+        if fresh and cache_dir is not None:
             _save_scores(cache_dir, name, fingerprint, scored[name])
         warmups[name] = detector_window(detector) - 1
         if is_rcnf(detector):

@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -38,6 +38,9 @@ import numpy as np
 from rcnf_gym.data.collect import IDLE_STEPS, MAX_STEPS, EpisodeJob
 from rcnf_gym.eval.metrics import EpisodeScores
 from rcnf_gym.wrappers.monitor import FrameWindow, detector_window, resolve_threshold
+
+if TYPE_CHECKING:
+    from rcnf_gym.eval.backends import Backend
 
 LIVE_ENV_ID = "rcnf_gym:LiberoAnomaly-v0"  # module-qualified: spawned sub-envs import rcnf_gym
 
@@ -185,6 +188,7 @@ def run_live(
     threshold: float | dict | None = None,
     vectorization: str = "async",
     progress: bool = True,
+    backend: Backend | None = None,
 ) -> tuple[dict[str, list[EpisodeScores]], list[LiveEpisode]]:
     """Roll the jobs out and score every frame; returns the kept episodes per detector (in job
     order) and every episode's record.
@@ -203,6 +207,11 @@ def run_live(
             :func:`make_live_env`. Add wrappers (recovery, ...) here.
         threshold: the monitor's ``threshold`` (None: each detector's calibrated one).
         vectorization: ``"async"`` (``AsyncVectorEnv``, spawned) or ``"sync"`` (in this process).
+        backend: where the tasks run (:func:`~rcnf_gym.eval.backends.make_backend`; default: one
+            after another in this process). Each task is one unit of work, run on a worker exactly
+            as here (its own vector env of ``num_envs`` sub-envs, the same round robin, the
+            detectors shipped as their checkpoints), so the episodes and every record are the same;
+            ``policy_factory`` and ``env_factory`` travel to the workers and must be picklable.
     """
     if num_envs < 1:
         raise ValueError(f"num_envs={num_envs}; expected at least 1")
@@ -222,20 +231,26 @@ def run_live(
     for job in jobs:
         by_task.setdefault(job.task_index, []).append(job)
     bar = tqdm(total=len(jobs), unit="ep", desc="live", disable=not progress)
+    settings = {
+        "num_envs": num_envs,
+        "policy_factory": policy_factory,
+        "max_steps": max_steps,
+        "env_kwargs": dict(env_kwargs or {}),
+        "env_factory": env_factory,
+        "vectorization": vectorization,
+    }
     episodes: list[LiveEpisode] = []
-    for task, task_jobs in by_task.items():
-        episodes += _run_task(
-            detectors,
-            task,
-            task_jobs,
-            min(num_envs, len(task_jobs)),
-            policy_factory,
-            max_steps,
-            dict(env_kwargs or {}),
-            env_factory,
-            vectorization,
-            bar,
-        )
+    if backend is None or backend.in_process:
+        for task, task_jobs in by_task.items():
+            episodes += _run_task(detectors, task, task_jobs, bar=bar, **settings)
+    else:
+        from rcnf_gym.eval.backends import ship_detectors
+
+        shared = {**settings, "detectors": ship_detectors(detectors)}
+        done = lambda i, result: bar.update(len(result))  # noqa: E731
+        cpus = num_envs if vectorization == "async" else 1  # the sub-env processes
+        for result in backend.map(live_task, list(by_task.items()), shared, num_cpus=cpus, on_result=done):
+            episodes += result
     bar.close()
     order = {job.name: k for k, job in enumerate(jobs)}
     episodes.sort(key=lambda e: order[e.job.name])
@@ -261,9 +276,32 @@ def run_live(
     return scored, episodes
 
 
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def write(self, text: str) -> None:
+        print(text)
+
+
+def live_task(shared: Mapping[str, Any], item: tuple[int, list[EpisodeJob]]) -> list[LiveEpisode]:
+    """A backend's unit of live work: one task's jobs (``item``: the task and its jobs), rolled out
+    and scored in a worker as :func:`run_live` does it in one process."""
+    from rcnf_gym.eval.backends import worker_detectors
+
+    detectors = worker_detectors(shared["detectors"])
+    settings = {k: v for k, v in shared.items() if k != "detectors"}
+    task, jobs = item
+    finished = _run_task(detectors, task, jobs, bar=_NoBar(), **settings)
+    for episode in finished:
+        episode.policy = None  # stays in the worker (it may hold what does not pickle)
+    return finished
+
+
 def _run_task(
-    detectors, task, jobs, n, policy_factory, max_steps, env_kwargs, env_factory, vectorization, bar
+    detectors, task, jobs, num_envs, policy_factory, max_steps, env_kwargs, env_factory, vectorization, bar
 ) -> list[LiveEpisode]:
+    n = min(num_envs, len(jobs))
     fns = [partial(_sub_env, env_factory, task, max_steps, env_kwargs)] * n
     mode = gym.vector.AutoresetMode.DISABLED
     if vectorization == "async":
@@ -374,6 +412,7 @@ def evaluate_live(
     threshold: float | dict | None = None,
     vectorization: str = "async",
     progress: bool = True,
+    backend: Backend | None = None,
 ) -> dict:
     """The offline evaluation's tables, JSON and plots, from live rollouts of the benchmark's jobs.
 
@@ -404,6 +443,7 @@ def evaluate_live(
         threshold=threshold,
         vectorization=vectorization,
         progress=progress,
+        backend=backend,
     )
     warmups = {name: detector_window(d) - 1 for name, d in detectors.items()}
     ablations = [name for name, d in detectors.items() if is_rcnf(d)]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rcnf_gym.data.episodes import iter_episodes
+from rcnf_gym.data.episodes import episode_index, iter_episodes, open_episode_file, read_episode
 from rcnf_gym.eval.metrics import EpisodeScores
 from rcnf_gym.wrappers.monitor import detector_window, resolve_threshold
 
@@ -67,3 +67,45 @@ def score_benchmark(
             t_anomaly=int(attrs.get("t_anomaly", -1)),
             params=dict(attrs.get("anomaly_params") or {}),
         )
+
+
+def score_chunk(shared: Mapping, item: tuple[str, list[str]]) -> list[np.ndarray]:
+    """A backend's unit of offline work: the per-frame scores of some episodes of a benchmark file
+    (``item``: the file's path and the episodes' names) by the shipped detector, in that order."""
+    from rcnf_gym.eval.backends import worker_detectors
+
+    (detector,) = worker_detectors(shared).values()
+    window = detector_window(detector)
+    path, names = item
+    with open_episode_file(path) as f:
+        return [
+            score_episode(detector, read_episode(f["episodes"][n], ("points", "robot_state")), window)
+            for n in names
+        ]
+
+
+def distributed_scores(
+    detector,
+    path: str | Path,
+    backend,
+    chunk_size: int | None = None,
+    on_episodes=None,
+) -> dict[str, np.ndarray]:
+    """Every episode's per-frame scores, by name, scored on ``backend``'s workers in chunks of
+    consecutive episodes (the detector shipped as its checkpoint; the file read by each worker, so
+    its path must be valid there: an absolute path on a file system every node mounts).
+    ``score_benchmark(detector, path, cached=...)`` turns them into the same episodes as scoring
+    here. ``on_episodes(n)``: called as each chunk of ``n`` episodes arrives."""
+    from rcnf_gym.eval.backends import ship_detectors
+
+    names = list(episode_index(path))
+    where = str(Path(path).resolve())
+    chunks = [[names[i] for i in r] for r in backend.chunks(len(names), chunk_size)]
+    shipped = ship_detectors({"detector": detector})
+    done = None if on_episodes is None else (lambda i, result: on_episodes(len(result)))
+    results = backend.map(score_chunk, [(where, c) for c in chunks], shared=shipped, on_result=done)
+    return {
+        n: s
+        for chunk, scores in zip(chunks, results, strict=True)
+        for n, s in zip(chunk, scores, strict=True)
+    }
