@@ -1,7 +1,7 @@
 """The LIBERO-Anomaly-10 benchmark: expert rollouts under each anomaly on held-out init states.
 
 Gripper Open and Slippage run on all ten tasks, Spatial Misalignment on the book task towards each
-of the three wrong compartments, all on the ``test`` init states (40-49) with seeds from the
+of the three wrong compartments (and Misplace on the Fetch task), all on the ``test`` init states (40-49) with seeds from the
 benchmark's own range; each task also gets as many normal (successful) episodes as it has
 anomalous ones. Episodes whose anomaly never triggered are reported and left out.
 
@@ -15,10 +15,25 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob
-from rcnf_gym.envs.tasks import BOOK_TASK_INDEX
+from rcnf_gym.envs.tasks import BOOK_TASK_INDEX, task_by_index
 from rcnf_gym.wrappers.misplacement import COMPARTMENTS
 
 EVERY_TASK_ANOMALIES = ("gripper_open", "slippage")
+
+
+def task_anomalies(task: int) -> list[tuple[str, tuple]]:
+    """The (anomaly, kwargs) variants a task's benchmark runs: Gripper Open and Slippage everywhere,
+    Spatial Misalignment per wrong compartment on the book task, Misplace on Fetch.
+
+    >>> [a for a, _ in task_anomalies(13)]
+    ['gripper_open', 'slippage', 'misplace']
+    """
+    variants: list[tuple[str, tuple]] = [(a, ()) for a in EVERY_TASK_ANOMALIES]
+    if task == BOOK_TASK_INDEX:
+        variants += [("spatial_misalignment", (("compartment", c),)) for c in COMPARTMENTS]
+    if task_by_index(task).family == "fetch":
+        variants.append(("misplace", ()))
+    return variants
 
 
 def benchmark_jobs(tasks: Iterable[int], episodes: int = 10, split: str = "test") -> list[EpisodeJob]:
@@ -28,9 +43,7 @@ def benchmark_jobs(tasks: Iterable[int], episodes: int = 10, split: str = "test"
     pool = SPLITS[split]
     jobs: list[EpisodeJob] = []
     for task in tasks:
-        variants: list[tuple[str, tuple]] = [(a, ()) for a in EVERY_TASK_ANOMALIES]
-        if task == BOOK_TASK_INDEX:
-            variants += [("spatial_misalignment", (("compartment", c),)) for c in COMPARTMENTS]
+        variants = task_anomalies(task)
         counter = 0
         for anomaly, kwargs in variants + [("", ())] * len(variants):
             for _ in range(episodes):

@@ -25,7 +25,14 @@ from typing import Any
 import numpy as np
 
 from rcnf_gym.data.episodes import episode_index, episode_name, write_episode_file
-from rcnf_gym.envs.tasks import ALL_TASKS, LIBERO10_TASKS, resolve_task
+from rcnf_gym.envs.tasks import (
+    ALL_TASKS,
+    FETCH_TASKS,
+    INDEXED_TASKS,
+    LIBERO10_TASKS,
+    resolve_task,
+    task_by_index,
+)
 
 SPLITS: dict[str, list[int]] = {
     "train": list(range(0, 30)),
@@ -71,12 +78,14 @@ class EpisodeJob:
 
 
 def parse_tasks(spec: str | Sequence[str]) -> list[int]:
-    """``"all"`` (the ten LIBERO-10 tasks), ``"all+variants"``, or indices/names/prompts, comma-separated.
+    """``"all"`` (the ten LIBERO-10 tasks), ``"all+variants"``, ``"fetch"`` (Fetch pick-and-place), or
+    indices/names/prompts, comma-separated.
 
-    Indices run over :data:`ALL_TASKS`: 0-9 for LIBERO-10, 10-12 for the book task's variants.
+    Indices run over :data:`~rcnf_gym.envs.tasks.INDEXED_TASKS`: 0-9 for LIBERO-10, 10-12 for the
+    book task's variants, 13 for Fetch.
 
-    >>> parse_tasks("5,10"), parse_tasks("all")[-1], len(parse_tasks("all+variants"))
-    ([5, 10], 9, 13)
+    >>> parse_tasks("5,10"), parse_tasks("all")[-1], len(parse_tasks("all+variants")), parse_tasks("fetch")
+    ([5, 10], 9, 13, [13])
     """
     items = [spec] if isinstance(spec, str) else list(spec)
     out: list[int] = []
@@ -87,8 +96,10 @@ def parse_tasks(spec: str | Sequence[str]) -> list[int]:
                 out += [t.index for t in LIBERO10_TASKS]
             elif part == "all+variants":
                 out += [t.index for t in ALL_TASKS]
-            elif part.isdigit() and int(part) < len(ALL_TASKS):
-                out.append(ALL_TASKS[int(part)].index)
+            elif part == "fetch":
+                out += [t.index for t in FETCH_TASKS]
+            elif part.isdigit() and int(part) < len(INDEXED_TASKS):
+                out.append(INDEXED_TASKS[int(part)].index)
             elif part:
                 out.append(resolve_task(part).index)
     return list(dict.fromkeys(out))
@@ -134,8 +145,11 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     Under an :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` the per-frame ``anomaly_label`` and
     the anomaly's ``t_anomaly`` and parameters are recorded too.
     """
+    from rcnf_gym.envs.adapter import adapter_for
+
     obs, info = env.reset(seed=job.seed, options={"init_state_id": job.init_state_id})
     expert.reset(job.seed)
+    max_steps = env.unwrapped.spec_task.max_steps
     names = list(env.unwrapped.spec_task.object_names)
     rec: dict[str, list] = {
         k: [] for k in ("actions", "robot_state", "points", "object_poses", "phase", "is_success")
@@ -144,9 +158,9 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     if labelled:
         rec["anomaly_label"] = []
     rec["states"] = []
-    libero = env.unwrapped.libero
+    scene = adapter_for(env)
     idle = 0
-    for _ in range(MAX_STEPS):
+    for _ in range(max_steps):
         action = np.asarray(expert(obs, info), dtype=np.float32)
         rec["actions"].append(action)
         rec["robot_state"].append(obs["robot_state"])
@@ -154,7 +168,7 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
         rec["object_poses"].append([info["object_poses"].get(n, np.full(7, np.nan)) for n in names])
         rec["phase"].append(expert.phase)
         rec["is_success"].append(bool(info["is_success"]))
-        rec["states"].append(libero.get_sim_state())
+        rec["states"].append(scene.get_sim_state())
         if labelled:
             rec["anomaly_label"].append(info["anomaly_label"])
         obs, _, _, _, info = env.step(action)
@@ -164,9 +178,9 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
                 break
     success = bool(info["is_success"]) and expert.done
     if not expert.done:
-        reason = f"expert not done after {MAX_STEPS} steps (stuck in phase {expert.phase!r})"
+        reason = f"expert not done after {max_steps} steps (stuck in phase {expert.phase!r})"
     elif not info["is_success"]:
-        reason = "LIBERO's success predicate is false after release and retreat"
+        reason = "the env's own success check is false after release and retreat"
     else:
         reason = ""
     episode = {k: np.asarray(v) for k, v in rec.items()}
@@ -195,16 +209,27 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
 _WORKER_ENVS: dict[int, Any] = {}
 
 
-def _worker_env(task_index: int, env_kwargs: dict):
-    """One env per worker process, rebuilt only when the task changes (scenes cost ~2 GB)."""
+def make_task_env(task_index: int, **env_kwargs: Any):
+    """The unwrapped env of any task index (:func:`~rcnf_gym.envs.tasks.task_by_index`): a LiberoEnv,
+    or a FetchPickPlaceEnv for the Fetch task."""
+    spec = task_by_index(task_index)
+    if spec.family == "fetch":
+        from rcnf_gym.envs.fetch_env import FetchPickPlaceEnv
+
+        return FetchPickPlaceEnv(task=spec.index, **env_kwargs)
     from rcnf_gym.envs.libero_env import LiberoEnv
 
+    return LiberoEnv(task=spec.name, **env_kwargs)  # by name: an index means a LIBERO-10 index (0-9)
+
+
+def _worker_env(task_index: int, env_kwargs: dict):
+    """One env per worker process, rebuilt only when the task changes (scenes cost ~2 GB)."""
     if task_index not in _WORKER_ENVS:
         for old in _WORKER_ENVS.values():
             old.close()
         _WORKER_ENVS.clear()
-        _WORKER_ENVS[task_index] = LiberoEnv(  # by name: an index means a LIBERO-10 index (0-9)
-            task=ALL_TASKS[task_index].name, terminate_on_success=False, horizon=None, **env_kwargs
+        _WORKER_ENVS[task_index] = make_task_env(
+            task_index, terminate_on_success=False, horizon=None, **env_kwargs
         )
     return _WORKER_ENVS[task_index]
 
@@ -219,7 +244,7 @@ def collect_one(job: EpisodeJob, parts_dir: str, env_kwargs: dict) -> dict[str, 
 
         env = AnomalyInjectionWrapper(env, job.anomaly, **dict(job.anomaly_kwargs))
     try:
-        episode = run_expert_episode(env, make_expert(ALL_TASKS[job.task_index].name), job)
+        episode = run_expert_episode(env, make_expert(job.task_index), job)
         length = len(episode["actions"])
         if job.anomaly:  # anomalous episodes are kept whatever the outcome, if the anomaly happened
             success = episode["attrs"]["t_anomaly"] >= 0

@@ -29,6 +29,7 @@ from gymnasium import spaces
 
 from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
 from rcnf_gym.envs.camera import camera_transform
+from rcnf_gym.envs.model_snapshot import ModelSnapshot
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, project_to_image, split_points
 from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, task_by_index
 
@@ -102,6 +103,7 @@ class FetchPickPlaceEnv(gym.Env):
         self.fetch = MujocoFetchPickAndPlaceEnv(reward_type="sparse")
         self.model, self.data = self.fetch.model, self.fetch.data
         self.handles = SimpleNamespace(model=self.model, data=self.data)
+        self.snapshot = ModelSnapshot(self.model)
         self.camera_name, self.camera_height, self.camera_width = (
             camera_name,
             int(camera_height),
@@ -182,6 +184,7 @@ class FetchPickPlaceEnv(gym.Env):
         if not 0 <= int(init_state_id) < NUM_LAYOUTS:
             raise ValueError(f"init_state_id={init_state_id}; expected an int in [0, {NUM_LAYOUTS})")
         self.init_state_id = int(init_state_id)
+        self.snapshot.restore()
         self.fetch.reset(seed=LAYOUT_SEED_BASE + self.init_state_id)
         self.cube_points.transform = camera_transform(
             self.handles, self.camera_name, self.camera_height, self.camera_width

@@ -13,29 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rcnf_gym.envs.model_snapshot import EDITABLE_MODEL_FIELDS, ModelSnapshot  # noqa: F401 (re-exported)
 from rcnf_gym.envs.tasks import TaskSpec
-
-# Model fields an anomaly (or a user) may edit; a fast reset restores them from a snapshot.
-EDITABLE_MODEL_FIELDS = (
-    "geom_friction",
-    "geom_priority",
-    "geom_solref",
-    "geom_solimp",
-    "geom_condim",
-    "geom_margin",
-    "geom_gap",
-    "geom_rgba",
-    "body_mass",
-    "body_inertia",
-    "dof_damping",
-    "dof_frictionloss",
-    "dof_armature",
-    "jnt_range",
-    "jnt_stiffness",
-    "actuator_gainprm",
-    "actuator_biasprm",
-    "opt.gravity",
-)
 
 
 def prepare_environment() -> None:
@@ -84,29 +63,6 @@ def make_raw_env(spec: TaskSpec, offscreen: bool, camera_height: int = 128, came
         camera_heights=camera_height,
         camera_widths=camera_width,
     )
-
-
-class ModelSnapshot:
-    """A copy of the editable model fields, so a fast reset can undo any edit."""
-
-    def __init__(self, model) -> None:
-        self.model = model
-        self.values = {name: np.copy(_field(model, name)) for name in EDITABLE_MODEL_FIELDS}
-
-    def restore(self) -> None:
-        for name, value in self.values.items():
-            np.copyto(_field(self.model, name), value)
-
-    def changed_fields(self) -> list[str]:
-        """Names of the fields that differ from the snapshot (for tests and debugging)."""
-        return [n for n, v in self.values.items() if not np.array_equal(_field(self.model, n), v)]
-
-
-def _field(model, name: str) -> np.ndarray:
-    obj = model
-    for part in name.split("."):
-        obj = getattr(obj, part)
-    return obj
 
 
 @contextmanager

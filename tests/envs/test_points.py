@@ -71,3 +71,30 @@ def test_segmentation_keeps_last_points_of_a_hidden_object(book_seg_env):
         source.render_segmentation = saved
     assert not info["points_visible"].any()
     np.testing.assert_array_equal(points, obs["points"])
+
+
+def test_plain_mujoco_camera_matrix_is_robosuites(book_env):
+    """Both robot families project through one function; on LIBERO it gives robosuite's own matrix."""
+    from robosuite.utils.camera_utils import get_camera_transform_matrix
+
+    from rcnf_gym.envs.camera import mujoco_camera_transform
+
+    book_env.reset(seed=0, options={"init_state_id": 0})
+    ours = mujoco_camera_transform(book_env.mj_model, book_env.mj_data, "agentview", 96, 128)
+    theirs = get_camera_transform_matrix(book_env.sim, "agentview", 96, 128)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ValueError, match="camera_name='nope'"):
+        mujoco_camera_transform(book_env.mj_model, book_env.mj_data, "nope", 96, 128)
+
+
+def test_libero_env_implements_the_adapter_interface(book_env):
+    from rcnf_gym.envs.adapter import RobotSceneAdapter, adapter_for
+
+    assert isinstance(book_env, RobotSceneAdapter) and adapter_for(book_env) is book_env
+    assert book_env.movable_objects() == ["black_book_1"]
+    fingers, sides = book_env.finger_geoms()
+    assert len(fingers) == 4 and sorted(set(sides.tolist())) == [1, 2]
+    assert book_env.gripper_closing(np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    assert book_env.open_gripper(np.ones(7))[6] == -1.0
+    with pytest.raises(TypeError, match="does not implement RobotSceneAdapter"):
+        adapter_for(object())

@@ -3,7 +3,8 @@
 SB3's checker passes on all of them; its one advisory warning is that ``points`` is ``(N, 2)``
 rather than a 1-D vector. That is the paper's point-set layout, which the detectors read, and
 ``MultiInputPolicy`` flattens it, so the shape stays; the tests pin that it is the only warning.
-The fast test builds each id through ``gym.make`` (its own wrappers and kwargs) around the
+The Fetch ids (gymnasium-robotics) each build their own scene.
+The fast LIBERO test builds each id through ``gym.make`` (its own wrappers and kwargs) around the
 session's book scene; the slow one builds every id's own scene.
 """
 
@@ -15,7 +16,7 @@ from stable_baselines3.common.env_checker import check_env
 
 import rcnf_gym  # noqa: F401  (registers the ids)
 import rcnf_gym.envs.libero_env as libero_env
-from rcnf_gym.envs.registration import ANOMALY_IDS
+from rcnf_gym.envs.registration import ANOMALY_IDS, FETCH_ANOMALY_IDS
 
 ENV_IDS = ["Libero10-v0", "LiberoAnomaly-v0", *ANOMALY_IDS]
 POINTS_SHAPE_WARNING = "Your observation points has an unconventional shape"
@@ -50,6 +51,15 @@ def test_sb3_check_env_passes_on_every_id(env_id, book_env, monkeypatch):
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_sb3_check_env_passes_on_every_id_with_its_own_scene(env_id):
     env = gym.make(env_id, task=5)
+    try:
+        assert_only_the_points_shape_warning(sb3_warnings(env))
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("env_id", ["FetchPickPlace-v0", "FetchAnomaly-v0", *FETCH_ANOMALY_IDS])
+def test_sb3_check_env_passes_on_every_fetch_id(env_id):
+    env = gym.make(env_id)  # a Fetch scene builds in well under a second: each id gets its own
     try:
         assert_only_the_points_shape_warning(sb3_warnings(env))
     finally:
