@@ -1,12 +1,13 @@
-"""Rollout steps/s of the book task with and without the monitor, per detector, in one run.
+"""Rollout steps/s of the book task (or Fetch) with and without the monitor, per detector, in one run.
 
     python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/faildetect [--steps 200] [--score-every 1 4]
+    python benchmarks/monitor_overhead.py --env fetch --detectors runs/fetch/rcnf runs/fetch/faildetect
 
 The plain env and each monitored env are stepped with the same actions in alternating blocks, so
 machine noise hits them alike; the overhead is the ratio of seconds per step. The detector's own
 per-window latency (batch 1) is measured beside it. ``--score-every`` adds monitors that score only
 every k-th step (``RCNFMonitorWrapper(score_every=k)``). Writes
-benchmarks/results/monitor_overhead.{json,md}.
+benchmarks/results/monitor_overhead.{json,md} (``--env fetch``: monitor_overhead_fetch.{json,md}).
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rcnf_gym.envs.libero_env import LiberoEnv
 from rcnf_gym.eval.evaluate import checkpoint_path
 from rcnf_gym.wrappers import RCNFMonitorWrapper
 
@@ -30,6 +30,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--detectors", nargs="+", required=True)
+    parser.add_argument("--env", choices=("libero", "fetch"), default="libero", help="book task or Fetch")
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--block", type=int, default=20)
     parser.add_argument("--threads", type=int, default=1, help="torch threads for scoring (default 1)")
@@ -42,7 +43,14 @@ def main() -> None:
     from rcnf_gym.detectors import load
 
     torch.set_num_threads(args.threads)
-    base = LiberoEnv(task=5, horizon=None)
+    if args.env == "fetch":
+        from rcnf_gym.envs.fetch_env import FetchPickPlaceEnv
+
+        base = FetchPickPlaceEnv(horizon=None, terminate_on_success=False)
+    else:
+        from rcnf_gym.envs.libero_env import LiberoEnv
+
+        base = LiberoEnv(task=5, horizon=None)
     envs = {"no monitor": base}
     detectors, every = {}, {}
     for path in args.detectors:
@@ -53,7 +61,8 @@ def main() -> None:
             name = det_name if k == 1 else f"{det_name}, every {k} steps"
             detectors[name], every[name] = det, k
             envs[name] = RCNFMonitorWrapper(base, det, score_every=k)
-    actions = np.random.default_rng(0).uniform(-0.3, 0.3, (args.steps, 7)).astype(np.float32)
+    shape = (args.steps, *base.action_space.shape)
+    actions = np.random.default_rng(0).uniform(-0.3, 0.3, shape).astype(np.float32)
     spent = dict.fromkeys(envs, 0.0)
     for start in range(0, args.steps, args.block):
         for name, env in envs.items():
@@ -83,7 +92,8 @@ def main() -> None:
             }
         )
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "monitor_overhead.json").write_text(json.dumps(rows, indent=2))
+    stem = "monitor_overhead" + ("_fetch" if args.env == "fetch" else "")
+    (OUT / f"{stem}.json").write_text(json.dumps(rows, indent=2))
     lines = [
         "| detector | plain steps/s | monitored steps/s | overhead | score latency (batch 1) |",
         "|---|---|---|---|---|",
@@ -94,7 +104,7 @@ def main() -> None:
             f"{100 * r['overhead']:+.1f}% | {r['window_latency_ms']:.2f} ms |"
         )
     table = "\n".join(lines) + "\n"
-    (OUT / "monitor_overhead.md").write_text(table)
+    (OUT / f"{stem}.md").write_text(table)
     print(table)
 
 

@@ -278,6 +278,7 @@ class LiberoEnv(gym.Env):
 
     def set_sim_state(self, state: np.ndarray) -> None:
         self.libero.set_state(np.asarray(state))
+        self.sim.forward()
 
     # ------------------------------------------------------------------ helpers
     def render_camera(self) -> np.ndarray:

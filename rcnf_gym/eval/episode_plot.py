@@ -51,13 +51,15 @@ def plot_episode(name: str, episode: dict[str, Any], out: str | Path) -> Path:
     axes[0].set_ylabel("object height z (m)")
     axes[0].legend(fontsize=8, loc="upper left")
     state = episode["robot_state"]
-    axes[1].plot(t, state[:, 7] - state[:, 8], color="tab:gray", label="finger gap (m)")
+    # the two finger joints' travel (LIBERO's move in opposite signs, Fetch's in the same)
+    gap = np.abs(state[:, 7]) + np.abs(state[:, 8])
+    axes[1].plot(t, gap, color="tab:gray", label="finger travel (m)")
     axes[1].plot(
         t,
-        (episode["actions"][:, 6] + 1) * 0.02,
+        (episode["actions"][:, -1] + 1) * 0.02,
         color="tab:purple",
         alpha=0.6,
-        label="gripper command (scaled)",
+        label="gripper command (last action entry, scaled)",
     )
     axes[1].set_ylabel("gripper")
     axes[1].legend(fontsize=8, loc="upper left")
@@ -86,22 +88,21 @@ def plot_episode(name: str, episode: dict[str, Any], out: str | Path) -> Path:
 
 
 def render_frames(episode: dict[str, Any], every: int = 10, size: int = 256) -> list[np.ndarray]:
-    """Agentview frames of an episode, replayed from its recorded states in the real scene."""
-    from rcnf_gym.envs.libero_env import LiberoEnv
+    """Camera frames of an episode, replayed from its recorded states in the real scene (any family)."""
+    from rcnf_gym.data.collect import make_task_env
 
     if "states" not in episode:
         raise EpisodeFileError("this episode has no recorded 'states'; it was collected without them")
     attrs = episode["attrs"]
-    env = LiberoEnv(
-        task=int(attrs["task_index"]), render_mode="rgb_array", camera_height=size, camera_width=size
+    env = make_task_env(
+        int(attrs["task_index"]), render_mode="rgb_array", camera_height=size, camera_width=size
     )
     try:
         # the seed re-creates the fixture placement (not part of the MuJoCo state)
         env.reset(seed=int(attrs["seed"]), options={"init_state_id": int(attrs["init_state_id"])})
         frames = []
         for k in range(0, len(episode["states"]), every):
-            env.libero.set_state(episode["states"][k])
-            env.sim.forward()
+            env.set_sim_state(episode["states"][k])
             frames.append(env.render())
         return frames
     finally:
