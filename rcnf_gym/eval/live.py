@@ -43,6 +43,7 @@ if TYPE_CHECKING:
     from rcnf_gym.eval.backends import Backend
 
 LIVE_ENV_ID = "rcnf_gym:LiberoAnomaly-v0"  # module-qualified: spawned sub-envs import rcnf_gym
+FETCH_LIVE_ENV_ID = "rcnf_gym:FetchAnomaly-v0"
 
 Policy = Callable[[dict, dict], np.ndarray]
 PolicyFactory = Callable[[int, int], Policy]  # (task index, job seed) -> policy for one episode
@@ -67,10 +68,17 @@ class QueuedResetOptions(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 
 def make_live_env(task: int, max_steps: int = MAX_STEPS, env_kwargs: dict | None = None) -> gym.Env:
-    """The default sub-env: ``LiberoAnomaly-v0`` as the benchmark builder runs it (no anomaly until a
-    reset option picks one, no termination on success, a ``TimeLimit`` of ``max_steps``)."""
+    """The default sub-env: ``LiberoAnomaly-v0`` (``FetchAnomaly-v0`` for the Fetch task) as the
+    benchmark builder runs it (no anomaly until a reset option picks one, no termination on success,
+    a ``TimeLimit`` of ``max_steps``, at most the task's own ``max_steps``)."""
+    from rcnf_gym.envs.tasks import task_by_index
+
+    spec = task_by_index(task)
+    env_id = FETCH_LIVE_ENV_ID if spec.family == "fetch" else LIVE_ENV_ID
     kwargs = {"terminate_on_success": False, **(env_kwargs or {})}
-    return gym.make(LIVE_ENV_ID, task=task, anomaly=None, max_episode_steps=max_steps, **kwargs)
+    steps = min(max_steps, spec.max_steps)
+    by = spec.name if spec.family == "libero" else spec.index  # a LiberoEnv index means LIBERO-10's
+    return gym.make(env_id, task=by, anomaly=None, max_episode_steps=steps, **kwargs)
 
 
 def _sub_env(env_factory: Callable[..., gym.Env], task: int, max_steps: int, env_kwargs: dict) -> gym.Env:
@@ -365,6 +373,9 @@ def _run_task(
                 ended[i] = (
                     episode.idle >= IDLE_STEPS or terminated[i] or truncated[i] or episode.length >= max_steps
                 )
+            env_ended = np.asarray(terminated) | np.asarray(truncated)
+            # an idling sub-env the env itself ended (its TimeLimit) is reset too: it must not be stepped on
+            idle_ended = np.array([running[i] is None and bool(env_ended[i]) for i in range(n)])
             if ended.any():
                 params = envs.call("anomaly_params")  # before the next reset draws new ones
                 for i in np.nonzero(ended)[0]:
@@ -374,7 +385,8 @@ def _run_task(
                     bar.update(1)
                     if not episode.kept:
                         bar.write(f"left out: {episode.job.name}: {episode.reason}")
-                start(ended, np.asarray(terminated) | np.asarray(truncated))
+            if ended.any() or idle_ended.any():
+                start(ended | idle_ended, env_ended)
     finally:
         envs.close()
     return finished

@@ -164,3 +164,34 @@ def test_run_live_rejects_bad_arguments(bad):
     kwargs = {"num_envs": 1, "env_factory": jump_env, "vectorization": "sync", "progress": False, **bad}
     with pytest.raises(ValueError, match=next(iter(bad))):
         run_live({"step": StepDetector()}, [EpisodeJob(0, 0, 1)], **kwargs)
+
+
+def test_live_and_offline_agree_on_fetch(tmp_path):
+    """The second robot family through the same live path: FetchAnomaly-v0 sub-envs, the Fetch
+    expert, every anomaly; identical to the offline benchmark on the same jobs."""
+    from rcnf_gym.data.collect import _WORKER_ENVS, collect
+    from rcnf_gym.eval.live import make_live_env
+
+    jobs = benchmark_jobs([13], episodes=1)  # gripper open, slippage, misplace, three normal
+    bench = tmp_path / "fetch.h5"
+    try:
+        collect(jobs, bench, workers=1, progress=False)
+    finally:
+        for old in _WORKER_ENVS.values():
+            old.close()
+        _WORKER_ENVS.clear()
+    detector = StepDetector(window=4, key="robot_state")
+    offline = list(score_benchmark(detector, bench, threshold=1.0))
+    scored, records = run_live(
+        {"state": detector}, jobs, num_envs=2, threshold=1.0, vectorization="sync", progress=False
+    )
+    assert all(r.kept for r in records) and len(offline) == len(jobs)
+    live = {e.name: e for e in scored["state"]}
+    for e in offline:
+        assert (live[e.name].anomaly, live[e.name].t_anomaly) == (e.anomaly, e.t_anomaly)
+        np.testing.assert_array_equal(live[e.name].scores, e.scores)
+    env = make_live_env(13)
+    try:
+        assert env.spec.max_episode_steps == 100 and env.unwrapped.spec_task.family == "fetch"
+    finally:
+        env.close()
