@@ -34,6 +34,7 @@ class TaskSpec:
     suite: str = "libero_10"
     family: str = "libero"  # which env class builds it: "libero" (LiberoEnv) or "fetch" (FetchPickPlaceEnv)
     max_steps: int = 520  # actions per episode at most (libero_10's horizon; Fetch's are shorter)
+    control_period_ms: float = 50.0  # one env step (LIBERO's controller runs at 20 Hz, Fetch's at 25 Hz)
 
     @property
     def object_names(self) -> tuple[str, ...]:
@@ -150,6 +151,7 @@ FETCH_TASKS: tuple[TaskSpec, ...] = (
         suite="gymnasium_robotics",
         family="fetch",
         max_steps=100,
+        control_period_ms=40.0,  # 20 MuJoCo substeps of 2 ms
     ),
 )
 INDEXED_TASKS: tuple[TaskSpec, ...] = ALL_TASKS + FETCH_TASKS  # position = task index

@@ -61,17 +61,20 @@ def write_evaluation(
     for name, episodes in scored.items():
         warmup = warmups[name]
         results[name] = summarize(episodes, warmup)
-        book = [e for e in episodes if e.task == BOOK_TASK_NAME]
-        picks = [
-            e
-            for kind in ("", "gripper_open", "slippage", "spatial_misalignment")
-            for e in [x for x in book if x.anomaly == kind][:3]
-        ]
+        # the paper's Fig. 4 is the book task; a benchmark without it plots its first task
+        tasks_seen = list(dict.fromkeys(e.task for e in episodes))
+        shown = BOOK_TASK_NAME if BOOK_TASK_NAME in tasks_seen else (tasks_seen[0] if tasks_seen else "")
+        of_task = [e for e in episodes if e.task == shown]
+        kinds = ["", *dict.fromkeys(e.anomaly for e in of_task if e.anomaly)]
+        picks = [e for kind in kinds for e in [x for x in of_task if x.anomaly == kind][:3]]
         if picks:
-            plot_score_curves(picks, out / f"score_curves_{name}.png", f"{name}: book task", warmup)
+            label = "book task" if shown == BOOK_TASK_NAME else shown
+            plot_score_curves(picks, out / f"score_curves_{name}.png", f"{name}: {label}", warmup)
     if any(e.anomaly for eps in scored.values() for e in eps):
         plot_roc_pr(scored, out / "roc_pr.png")
-    write_report(results, out, ablations=ablations if len(ablations) > 1 else ())
+    tasks = {e.task for eps in scored.values() for e in eps}
+    benchmark = "FetchAnomaly" if tasks and all(t.startswith("Fetch") for t in tasks) else "LIBERO-Anomaly-10"
+    write_report(results, out, ablations=ablations if len(ablations) > 1 else (), benchmark=benchmark)
     return results
 
 

@@ -15,7 +15,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-CONTROL_PERIOD_MS = 50.0  # LIBERO runs its controller at 20 Hz
+CONTROL_PERIOD_MS = 50.0  # LIBERO runs its controller at 20 Hz (Fetch at 25 Hz: TaskSpec.control_period_ms)
+
+
+def control_period_ms(task: str) -> float:
+    """Milliseconds per env step of a task (by name); LIBERO's 50 ms for a name no task has.
+
+    >>> control_period_ms("FetchPickAndPlace"), control_period_ms("my_own_task")
+    (40.0, 50.0)
+    """
+    from rcnf_gym.envs.tasks import resolve_task
+
+    try:
+        return float(resolve_task(task).control_period_ms)
+    except ValueError:
+        return CONTROL_PERIOD_MS
 
 
 def frame_metrics(scores: np.ndarray, labels: np.ndarray) -> dict[str, float]:
@@ -94,6 +108,11 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
         )
         outcomes = [episode_outcome(e.alarms(warmup), e.t_anomaly) for e in abnormal]
         delays = [o["delay_steps"] for o in outcomes if o["detected"]]
+        delays_ms = [
+            o["delay_steps"] * control_period_ms(e.task)
+            for o, e in zip(outcomes, abnormal, strict=True)
+            if o["detected"]
+        ]
         row.update(
             episodes=len(abnormal),
             normal_episodes=len(normal),
@@ -102,7 +121,7 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
             if normal
             else float("nan"),
             delay_steps=float(np.mean(delays)) if delays else float("nan"),
-            delay_ms=float(np.mean(delays)) * CONTROL_PERIOD_MS if delays else float("nan"),
+            delay_ms=float(np.mean(delays_ms)) if delays else float("nan"),
             false_alarms_per_normal_episode=(
                 float(np.mean([alarm_onsets(e.alarms(warmup)) for e in normal])) if normal else float("nan")
             ),

@@ -18,6 +18,7 @@ from rcnf_gym.eval.metrics import EpisodeScores
 ANOMALY_TITLES = {
     "gripper_open": "Gripper Open",
     "slippage": "Gripper Slippage",
+    "misplace": "Misplace",
     "spatial_misalignment": "Spatial Misalignment",
     "average": "Average",
 }
@@ -61,12 +62,15 @@ def episode_table(results: Mapping[str, Mapping[str, dict]]) -> str:
 
 
 def write_report(
-    results: Mapping[str, Mapping[str, dict]], out_dir: str | Path, ablations: Sequence[str] = ()
+    results: Mapping[str, Mapping[str, dict]],
+    out_dir: str | Path,
+    ablations: Sequence[str] = (),
+    benchmark: str = "LIBERO-Anomaly-10",
 ) -> Path:
     """Write ``results.md`` and ``results.json``; returns the markdown path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    parts = [auc_ap_table(results, "Table 1: frame-level ROC-AUC / AP on LIBERO-Anomaly-10")]
+    parts = [auc_ap_table(results, f"Table 1: frame-level ROC-AUC / AP on {benchmark}")]
     if ablations:
         parts.append(
             auc_ap_table({k: results[k] for k in ablations if k in results}, "Table 2: RC-NF ablations")
