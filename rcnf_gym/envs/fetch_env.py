@@ -31,7 +31,7 @@ from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_
 from rcnf_gym.envs.camera import camera_transform
 from rcnf_gym.envs.model_snapshot import ModelSnapshot
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, project_to_image, split_points
-from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, task_by_index
+from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, resolve_task, task_by_index
 
 NUM_LAYOUTS = 50
 LAYOUT_SEED_BASE = 1_000
@@ -85,7 +85,7 @@ class FetchPickPlaceEnv(gym.Env):
     ) -> None:
         from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
 
-        self.spec_task: TaskSpec = task_by_index(task) if isinstance(task, int) else _fetch_task_by_name(task)
+        self.spec_task: TaskSpec = _task_spec(task)
         if self.spec_task.family != "fetch":
             raise ValueError(
                 f"task={task!r} is a {self.spec_task.family} task; FetchPickPlaceEnv runs 'fetch' tasks"
@@ -353,7 +353,9 @@ class FetchPickPlaceEnv(gym.Env):
             raise RuntimeError("FetchPickPlaceEnv is closed; make a new one")
 
 
-def _fetch_task_by_name(task: str) -> TaskSpec:
-    from rcnf_gym.envs.tasks import resolve_task
-
-    return resolve_task(task)
+def _task_spec(task: int | str | TaskSpec) -> TaskSpec:
+    """A task by index over every task (13 is Fetch), by name or prompt, or as given."""
+    if isinstance(task, TaskSpec):
+        return task
+    is_index = isinstance(task, int | np.integer) and not isinstance(task, bool)
+    return task_by_index(int(task)) if is_index else resolve_task(task)
