@@ -18,8 +18,9 @@ FD_EPOCHS=${FD_EPOCHS:-20}
 DEVICE=${DEVICE:-cpu}
 lane=${1:-all}
 run() { [[ $lane == all || $lane == "$1" ]]; }
-if run demos; then      # 3 rounds over the 50 layouts: 90 train, 12 val, 9 + 9 calibration episodes
+if run demos; then      # 3 rounds over the 50 layouts (90 train, 12 val episodes), then 30 + 30 calibration
   rcnf-gym collect --tasks fetch --episodes 150 --workers "$WORKERS" --out "$DEMOS"
+  rcnf-gym collect --tasks fetch --splits calib1,calib2 --episodes 60 --workers "$WORKERS" --out "$DEMOS"
 fi
 if run benchmark; then  # Gripper Open, Slippage, Misplace and normal episodes on the test layouts 40-49
   rcnf-gym build-benchmark --tasks fetch --episodes 10 --workers "$WORKERS" --out "$BENCH"
@@ -36,8 +37,8 @@ if run baselines; then
     [[ -f $RUNS/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --out "$RUNS/$k"
   done
 fi
-if run ablations; then
-  for ab in no_task_embedding no_robot_state no_positional_branch no_shape_branch; do
+if run ablations; then  # the four ablations, and the full model on the same (shorter) schedule beside them
+  for ab in full no_task_embedding no_robot_state no_positional_branch no_shape_branch; do
     [[ -f $RUNS/rcnf_$ab/model.pt ]] || rcnf-gym train --data "$DEMOS" --out "$RUNS/rcnf_$ab" \
         --ablation "$ab" --stride "$ABL_STRIDE" --epochs "$ABL_EPOCHS" --device "$DEVICE" --resume --no-progress
   done
@@ -45,6 +46,6 @@ fi
 if run eval; then
   rcnf-gym evaluate --benchmark "$BENCH" --out "$RUNS/eval" \
       --detectors "$RUNS/rcnf" "$RUNS/faildetect" "$RUNS/mahalanobis" "$RUNS/knn" \
-      "$RUNS/rcnf_no_task_embedding" "$RUNS/rcnf_no_robot_state" "$RUNS/rcnf_no_positional_branch" \
-      "$RUNS/rcnf_no_shape_branch"
+      "$RUNS/rcnf_full" "$RUNS/rcnf_no_task_embedding" "$RUNS/rcnf_no_robot_state" \
+      "$RUNS/rcnf_no_positional_branch" "$RUNS/rcnf_no_shape_branch"
 fi
