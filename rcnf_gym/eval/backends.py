@@ -265,7 +265,10 @@ class RayBackend(Backend):
 def ship_detectors(detectors: Mapping[str, Any]) -> dict[str, Any]:
     """What workers get of each detector: a :class:`~rcnf_gym.detectors.Detector` as its checkpoint
     bytes (weights, vocabulary, thresholds: what ``load`` reads), anything else pickled as it is;
-    plus a key under which each worker process loads them once (:func:`worker_detectors`)."""
+    plus a key under which each worker process loads them once (:func:`worker_detectors`): the
+    checkpoints' hash, so a worker that already holds the same detectors (a warm pool, a second
+    evaluation) keeps them, their traced flows included; a fresh key for any other object."""
+    import hashlib
     import uuid
 
     from rcnf_gym.detectors.base import Detector
@@ -274,7 +277,11 @@ def ship_detectors(detectors: Mapping[str, Any]) -> dict[str, Any]:
         name: ("checkpoint", d.to_bytes()) if isinstance(d, Detector) else ("object", d)
         for name, d in detectors.items()
     }
-    return {"key": uuid.uuid4().hex, "detectors": payloads}
+    digest = hashlib.sha1()
+    for name, (how, value) in payloads.items():
+        digest.update(repr(name).encode())
+        digest.update(value if how == "checkpoint" else uuid.uuid4().bytes)
+    return {"key": digest.hexdigest(), "detectors": payloads}
 
 
 _WORKER_DETECTORS: dict[str, dict[str, Any]] = {}

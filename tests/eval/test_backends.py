@@ -227,7 +227,7 @@ def test_live_rollouts_on_ray_and_on_local_workers_equal_the_local_ones(ray_back
 @pytest.mark.slow
 def test_live_book_task_on_ray_equals_local(ray_backend, tmp_path):
     """Real LIBERO book-task rollouts (scripted expert, two anomalies and a normal episode) in
-    spawned sub-envs: on a Ray worker as in this process (about two minutes on 2 cores)."""
+    spawned sub-envs: on a Ray worker as in this process (about a minute on 2 cores)."""
     from rcnf_gym.data.benchmark import benchmark_jobs
 
     jobs = benchmark_jobs([5], episodes=1)
@@ -237,5 +237,6 @@ def test_live_book_task_on_ray_equals_local(ray_backend, tmp_path):
     local = evaluate_live(detectors, tmp_path / "local", **kwargs)
     ray = evaluate_live(detectors, tmp_path / "ray", backend=ray_backend, **kwargs)
     np.testing.assert_equal(ray, local)
+    assert sorted(local["step"]) == ["average", "gripper_open", "slippage"]  # all three kept
     for file in ("results.md", "results.json", "live_episodes.json"):
         assert (tmp_path / "ray" / file).read_text() == (tmp_path / "local" / file).read_text()
