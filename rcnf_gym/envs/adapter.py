@@ -9,8 +9,8 @@ A new env joins by implementing the same methods (see the README, "Adapting a ne
   :data:`ROBOT_STATE_LAYOUT` (the eef position at ``[9:12]``), points in [-1, 1] image coordinates;
 - ``info["object_poses"]`` (name -> ``(x, y, z, qx, qy, qz, qw)``) and ``info["is_success"]``;
 - the handles below: MuJoCo model and data, the objects a gripper can hold and their collision
-  geoms, the finger geoms (friction), the gripper's action entry, a position controller and the
-  simulator state (for rollback).
+  geoms, the finger geoms (friction), the gripper's action entry, a position controller, the
+  camera and the simulator state (for rollback).
 
 >>> from rcnf_gym.envs.adapter import ROBOT_STATE_LAYOUT
 >>> ROBOT_STATE_LAYOUT["eef_pos"]
@@ -63,6 +63,10 @@ class RobotSceneAdapter(Protocol):
         """An action moving the eef towards ``target`` (world xyz, or xyz + quaternion xyzw where the
         robot can turn its hand) with the gripper closed or open, at most ``max_speed`` per axis."""
 
+    def camera_matrix(self) -> np.ndarray:
+        """The 4x4 world-to-pixel matrix of the camera the points come from (see
+        :func:`~rcnf_gym.envs.camera.project_to_pixels`)."""
+
     def get_sim_state(self) -> np.ndarray:
         """The simulator state as a flat array (what rollback and episode replay restore)."""
 
@@ -85,6 +89,7 @@ def adapter_for(env) -> RobotSceneAdapter:
                 "gripper_closing",
                 "open_gripper",
                 "reach_action",
+                "camera_matrix",
                 "get_sim_state",
                 "set_sim_state",
             )

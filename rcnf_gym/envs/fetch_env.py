@@ -258,6 +258,9 @@ class FetchPickPlaceEnv(gym.Env):
         )
         return np.array([*delta, -1.0 if close else 1.0], dtype=np.float32)
 
+    def camera_matrix(self) -> np.ndarray:
+        return self.cube_points.transform
+
     def get_sim_state(self) -> np.ndarray:
         """MuJoCo's integration state (qpos, qvel, mocap, warm start, ...) and the goal."""
         import mujoco

@@ -272,6 +272,13 @@ class LiberoEnv(gym.Env):
         gripper = 1.0 if close else -1.0
         return pose_action(eef_position(obs), quat, target[:3], goal_quat, gripper, max_speed=max_speed)
 
+    def camera_matrix(self) -> np.ndarray:
+        return (
+            self.point_source.transform
+            if hasattr(self.point_source, "transform")
+            else self.point_source.fallback.transform
+        )
+
     def get_sim_state(self) -> np.ndarray:
         """robosuite's flattened sim state (time, qpos, qvel)."""
         return np.asarray(self.libero.get_sim_state())

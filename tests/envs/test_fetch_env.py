@@ -29,6 +29,11 @@ def test_observations_are_in_the_space_with_the_shared_robot_state_layout(fetch)
     assert set(info["object_poses"]) == {"object0", "target"}
     assert info["task_name"] == "FetchPickAndPlace" and info["init_state_id"] == 3
     assert isinstance(fetch, RobotSceneAdapter) and adapter_for(gym.make("FetchPickPlace-v0")) is not None
+    from rcnf_gym.envs.camera import pixels_to_normalised, project_to_pixels
+
+    cube = info["object_poses"]["object0"][:3]
+    centre = pixels_to_normalised(project_to_pixels(cube[None], fetch.camera_matrix()), 128, 128)[0]
+    np.testing.assert_allclose(centre, obs["points"][:32].mean(0), atol=0.05)  # the points sit on the cube
 
 
 def test_an_init_state_is_one_fixed_layout_whatever_the_seed(fetch):

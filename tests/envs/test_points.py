@@ -96,5 +96,6 @@ def test_libero_env_implements_the_adapter_interface(book_env):
     assert len(fingers) == 4 and sorted(set(sides.tolist())) == [1, 2]
     assert book_env.gripper_closing(np.array([0, 0, 0, 0, 0, 0, 1.0]))
     assert book_env.open_gripper(np.ones(7))[6] == -1.0
+    np.testing.assert_array_equal(book_env.camera_matrix(), book_env.point_source.transform)
     with pytest.raises(TypeError, match="does not implement RobotSceneAdapter"):
         adapter_for(object())

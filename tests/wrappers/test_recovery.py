@@ -45,7 +45,7 @@ class PointRobot(gym.Env):
         raise NotImplementedError("the point robot has no scene")
 
     movable_objects = object_geoms = finger_geoms = gripper_closing = open_gripper = _no_scene
-    get_sim_state = set_sim_state = _no_scene
+    get_sim_state = set_sim_state = camera_matrix = _no_scene
 
 
 class BeyondLine:
