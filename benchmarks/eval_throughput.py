@@ -9,9 +9,11 @@ and ``--backend ray --workers 2`` (a local Ray instance with 2 CPUs). By default
 ``--episodes`` synthetic episodes of ``--length`` frames (64 points, the real shapes) over ten tasks
 and the detector is a full-size RC-NF (T = 12, K = 12; untrained, its ActNorms data-initialised:
 scoring costs the same as a trained one's); ``--benchmark``/``--detectors`` take real ones.
-``cold`` is the first evaluation on a fresh backend (worker start-up, torch import and detector
-load included, and for Ray ``ray.init``), ``warm`` the best of ``--repeats`` more on the same
-backend. Every run's results are checked equal to the in-process ones.
+``cold`` is the first evaluation on a fresh backend (worker start-up, torch import, detector load
+and tracing included, and for Ray ``ray.init``), ``warm`` the best of ``--repeats`` more on the
+same backend (workers keep a detector they already hold; in this process ``evaluate`` loads and
+traces it again each time, as it does for every run). The backends take turns within each round.
+Every run's results are checked equal to the first one's.
 
 ``--live`` adds ``evaluate --live``: the ``build-benchmark`` jobs of ``--live-tasks`` (one episode
 per task and anomaly, scripted experts, real LIBERO scenes), one sub-env per task; locally the
@@ -109,33 +111,46 @@ def _backends():
 
 
 def measure(run, n_episodes: int, repeats: int) -> list[dict]:
-    """``run(backend, out_dir) -> results`` per backend: cold and best warm episodes/min."""
-    rows, reference = [], None
+    """``run(backend, out_dir) -> results`` on each backend: cold, then ``repeats`` warm rounds.
+
+    The backends start together and take turns within each round, so that load from other jobs
+    on the machine hits them alike.
+    """
+    backends, start = {}, {}
     for name, make in _backends().items():
         t0 = time.perf_counter()
-        backend = make()
-        start = time.perf_counter() - t0
-        with backend, tempfile.TemporaryDirectory() as tmp:
-            seconds = []
+        backends[name] = make()
+        start[name] = time.perf_counter() - t0
+    seconds: dict[str, list[float]] = {name: [] for name in backends}
+    reference = None
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
             for k in range(1 + repeats):
-                t = time.perf_counter()
-                results = run(backend, Path(tmp) / str(k))
-                seconds.append(time.perf_counter() - t)
-                reference = results if reference is None else reference
-                np.testing.assert_equal(results, reference)  # the same table on every backend
-        cold, warm = start + seconds[0], min(seconds[1:]) if repeats else None
+                for name, backend in backends.items():
+                    t = time.perf_counter()
+                    results = run(backend, Path(tmp) / f"{len(seconds[name])}-{name[:5]}")
+                    seconds[name].append(time.perf_counter() - t)
+                    reference = results if reference is None else reference
+                    np.testing.assert_equal(results, reference)  # the same table on every backend
+                    print(f"round {k}: {name}: {seconds[name][-1]:.1f} s", flush=True)
+        finally:
+            for backend in backends.values():
+                backend.close()
+    rows = []
+    for name, times in seconds.items():
+        cold, warm = start[name] + times[0], (min(times[1:]) if repeats else None)
         rows.append(
             {
                 "backend": name,
                 "episodes": n_episodes,
-                "start_s": start,
+                "start_s": start[name],
                 "cold_s": cold,
                 "warm_s": warm,
+                "warm_all_s": times[1:],
                 "cold_episodes_per_min": 60 * n_episodes / cold,
                 "warm_episodes_per_min": None if warm is None else 60 * n_episodes / warm,
             }
         )
-        print(rows[-1], flush=True)
     return rows
 
 
