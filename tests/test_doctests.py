@@ -19,6 +19,7 @@ MODULES = [
     "rcnf_gym.eval.offline",
     "rcnf_gym.eval.evaluate",
     "rcnf_gym.eval.live",
+    "rcnf_gym.eval.backends",
     "rcnf_gym.wrappers.anomalies",
     "rcnf_gym.wrappers.misplacement",
     "rcnf_gym.envs.adapter",
