@@ -23,6 +23,7 @@ MODULES = [
     "rcnf_gym.wrappers.anomalies",
     "rcnf_gym.wrappers.misplacement",
     "rcnf_gym.envs.adapter",
+    "rcnf_gym.envs.checks",
     "rcnf_gym.envs.fetch_env",
     "rcnf_gym.wrappers.anomaly_injection",
     "rcnf_gym.wrappers.sb3",

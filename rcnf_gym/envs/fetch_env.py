@@ -29,6 +29,7 @@ from gymnasium import spaces
 
 from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
 from rcnf_gym.envs.camera import camera_transform
+from rcnf_gym.envs.checks import checked_action, checked_init_state_id
 from rcnf_gym.envs.model_snapshot import ModelSnapshot
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, project_to_image, split_points
 from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, resolve_task, task_by_index
@@ -49,7 +50,6 @@ ARM_JOINTS = tuple(
 )
 FINGER_JOINTS = ("robot0:r_gripper_finger_joint", "robot0:l_gripper_finger_joint")
 FINGER_GEOMS = ("robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link")
-RESET_OPTIONS = ("init_state_id",)
 POS_SCALE = 0.05  # metres per unit action (Fetch's own)
 
 
@@ -172,18 +172,7 @@ class FetchPickPlaceEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self._check_open()
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown reset options {unknown}; expected keys among {list(RESET_OPTIONS)}")
-        init_state_id = options.get("init_state_id")
-        if init_state_id is None:
-            init_state_id = int(self.np_random.integers(NUM_LAYOUTS))
-        if isinstance(init_state_id, bool) or not isinstance(init_state_id, int | np.integer):
-            raise ValueError(f"init_state_id={init_state_id!r}; expected an int in [0, {NUM_LAYOUTS})")
-        if not 0 <= int(init_state_id) < NUM_LAYOUTS:
-            raise ValueError(f"init_state_id={init_state_id}; expected an int in [0, {NUM_LAYOUTS})")
-        self.init_state_id = int(init_state_id)
+        self.init_state_id = checked_init_state_id(options, NUM_LAYOUTS, self.np_random)
         self.snapshot.restore()
         self.fetch.reset(seed=LAYOUT_SEED_BASE + self.init_state_id)
         self.cube_points.transform = camera_transform(
@@ -198,12 +187,7 @@ class FetchPickPlaceEnv(gym.Env):
 
     def step(self, action):
         self._check_open()
-        act = np.asarray(action, dtype=np.float64)
-        if act.shape != (4,):
-            raise ValueError(f"action of shape {act.shape}; expected (4,) = Fetch's (dx, dy, dz, gripper)")
-        if not np.all(np.isfinite(act)):
-            raise ValueError(f"action {act.tolist()} has NaN or inf; expected finite values in [-1, 1]")
-        success = self._step_fetch(np.clip(act, -1.0, 1.0))
+        success = self._step_fetch(checked_action(action, 4, "Fetch's (dx, dy, dz, gripper)"))
         self.elapsed_steps += 1
         obs, clipped = self._observe()
         terminated = success and self.terminate_on_success

@@ -19,6 +19,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
+from rcnf_gym.envs.checks import checked_action, checked_init_state_id
 from rcnf_gym.envs.libero_scene import (
     ModelSnapshot,
     load_init_states,
@@ -38,7 +39,6 @@ FINGER_GEOMS = (
 
 ROBOT_STATE_KEYS = ("robot0_joint_pos", "robot0_gripper_qpos", "robot0_eef_pos", "robot0_eef_quat")
 POINT_SOURCES = ("geometry", "segmentation")
-RESET_OPTIONS = ("init_state_id",)
 NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)  # hold the pose, gripper open
 
 
@@ -170,23 +170,7 @@ class LiberoEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self._check_open()
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
-        if unknown:
-            raise ValueError(f"unknown reset options {unknown}; expected keys among {list(RESET_OPTIONS)}")
-        if options.get("init_state_id") is None:
-            init_state_id = int(self.np_random.integers(len(self.init_states)))
-        else:
-            init_state_id = options["init_state_id"]
-            if isinstance(init_state_id, bool) or not isinstance(init_state_id, int | np.integer):
-                raise ValueError(
-                    f"init_state_id={init_state_id!r}; expected an int in [0, {len(self.init_states)})"
-                )
-            if not 0 <= int(init_state_id) < len(self.init_states):
-                raise ValueError(
-                    f"init_state_id={init_state_id}; expected an int in [0, {len(self.init_states)})"
-                )
-        self.init_state_id = int(init_state_id)
+        self.init_state_id = checked_init_state_id(options, len(self.init_states), self.np_random)
         self.snapshot.restore()
         # LIBERO places fixtures (caddy, basket, stove ...) with the global NumPy RNG at reset; seed
         # it from np_random so the same seed gives the same scene, and leave the global state as it was.
@@ -207,14 +191,8 @@ class LiberoEnv(gym.Env):
 
     def step(self, action):
         self._check_open()
-        act = np.asarray(action, dtype=np.float64)
-        if act.shape != (7,):
-            raise ValueError(
-                f"action of shape {act.shape}; expected (7,) = OSC_POSE deltas (6) and gripper (1)"
-            )
-        if not np.all(np.isfinite(act)):
-            raise ValueError(f"action {act.tolist()} has NaN or inf; expected finite values in [-1, 1]")
-        self._raw_obs, _, success, _ = self.libero.step(np.clip(act, -1.0, 1.0))
+        act = checked_action(action, 7, "OSC_POSE deltas (6) and gripper (1)")
+        self._raw_obs, _, success, _ = self.libero.step(act)
         self.elapsed_steps += 1
         success = bool(success)
         obs, point_info = self._observe()

@@ -141,6 +141,19 @@ class HoldTracker:
 
 
 # ----------------------------------------------------------------------------- the three anomalies
+class HoldTriggered(Anomaly):
+    """An anomaly triggered once an object is held and lifted (``self.tracker``, a :class:`HoldTracker`);
+    the held object becomes its ``target``."""
+
+    tracker: HoldTracker
+
+    def triggered(self, env, obs, info, action) -> bool:
+        name = self.tracker.held_and_lifted(env, obs, info)
+        if name is not None:
+            self.target = name
+        return name is not None
+
+
 class GripperOpen(Anomaly):
     """From the moment the policy would grasp, the gripper command is forced open.
 
@@ -170,7 +183,7 @@ class GripperOpen(Anomaly):
         return self.probe.open_gripper(action)
 
 
-class Slippage(Anomaly):
+class Slippage(HoldTriggered):
     """While an object is held and lifted, the finger friction goes to zero and it slips out.
 
     MuJoCo uses the larger friction of a contact pair, so zero friction on the fingers alone does
@@ -217,12 +230,6 @@ class Slippage(Anomaly):
     @property
     def active(self) -> bool:
         return not self.ended
-
-    def triggered(self, env, obs, info, action) -> bool:
-        name = self.tracker.held_and_lifted(env, obs, info)
-        if name is not None:
-            self.target = name
-        return name is not None
 
     def start(self, env, obs, info) -> None:
         adapter = adapter_for(env)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from rcnf_gym.envs.adapter import adapter_for, eef_position
-from rcnf_gym.wrappers.anomalies import Anomaly, HoldTracker
+from rcnf_gym.wrappers.anomalies import Anomaly, HoldTracker, HoldTriggered
 
 COMPARTMENTS = ("left", "front", "right")
 
@@ -97,7 +97,7 @@ class SpatialMisalignment(Anomaly):
         return {**super().params(), "compartment": self.compartment}
 
 
-class Misplace(Anomaly):
+class Misplace(HoldTriggered):
     """From ``t_anomaly`` the held object is carried to a wrong place on the table, set down, released.
 
     Trigger: an object is held and lifted. The wrong place lies ``distance`` metres (drawn per
@@ -148,12 +148,6 @@ class Misplace(Anomaly):
         self.adapter = adapter_for(env)
         self.draw = (float(np_random.uniform(*self.distance_window)), float(np_random.uniform(0, 2 * np.pi)))
         self.stage, self.stage_steps = "carry", 0
-
-    def triggered(self, env, obs, info, action) -> bool:
-        name = self.tracker.held_and_lifted(env, obs, info)
-        if name is not None:
-            self.target = name
-        return name is not None
 
     def start(self, env, obs, info) -> None:
         poses = info["object_poses"]
