@@ -89,20 +89,24 @@ def read_checkpoint(path: str | os.PathLike, kind: str | None = None) -> dict[st
         raise CheckpointError(
             f"{str(path)!r} is not a readable detector checkpoint (corrupt or truncated?): {type(e).__name__}: {e}"
         ) from e
+    return checked_checkpoint(ckpt, repr(str(path)), kind)
+
+
+def checked_checkpoint(ckpt: Any, where: str, kind: str | None = None) -> dict[str, Any]:
+    """``ckpt`` as a checkpoint dict this version can read (keys, format version, ``kind``), or a
+    :class:`CheckpointError` that names ``where`` it came from."""
     if not isinstance(ckpt, Mapping) or any(k not in ckpt for k in REQUIRED_KEYS):
         have = sorted(ckpt) if isinstance(ckpt, Mapping) else type(ckpt).__name__
-        raise CheckpointError(
-            f"{str(path)!r} is not a detector checkpoint: needs keys {REQUIRED_KEYS}; has {have}"
-        )
+        raise CheckpointError(f"{where} is not a detector checkpoint: needs keys {REQUIRED_KEYS}; has {have}")
     version = ckpt["format_version"]
     if not isinstance(version, int) or version > FORMAT_VERSION:
         raise CheckpointError(
-            f"{str(path)!r} has checkpoint format_version {version!r}, newer than this rcnf-gym reads "
+            f"{where} has checkpoint format_version {version!r}, newer than this rcnf-gym reads "
             f"({FORMAT_VERSION}); it was written by rcnf-gym {ckpt.get('package_version', '?')}: upgrade rcnf-gym"
         )
     if kind is not None and ckpt["kind"] != kind:
         raise CheckpointError(
-            f"{str(path)!r} is a {ckpt['kind']!r} checkpoint, not {kind!r}; use rcnf_gym.detectors.load(path)"
+            f"{where} is a {ckpt['kind']!r} checkpoint, not {kind!r}; use rcnf_gym.detectors.load(path)"
         )
     return dict(ckpt)
 
@@ -130,9 +134,8 @@ def from_bytes(data: bytes) -> Detector:
         ckpt = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except Exception as e:
         raise CheckpointError(f"not a readable detector checkpoint: {type(e).__name__}: {e}") from e
-    if not isinstance(ckpt, Mapping) or any(k not in ckpt for k in REQUIRED_KEYS):
-        raise CheckpointError(f"not a detector checkpoint: needs keys {REQUIRED_KEYS}")
-    return _resolve(ckpt["kind"]).from_checkpoint(dict(ckpt))
+    ckpt = checked_checkpoint(ckpt, "the checkpoint bytes")
+    return _resolve(ckpt["kind"]).from_checkpoint(ckpt)
 
 
 class Detector(abc.ABC):

@@ -111,6 +111,22 @@ def test_damaged_missing_and_foreign_files(tmp_path, tiny_detector):
         load(tmp_path / "nothing.pt")
 
 
+def test_checkpoint_bytes_are_checked_like_files(tiny_detector):
+    import io
+
+    from rcnf_gym.detectors.base import from_bytes
+
+    again = from_bytes(tiny_detector.to_bytes())
+    assert type(again) is type(tiny_detector) and again.thresholds == tiny_detector.thresholds
+    newer = {**tiny_detector.full_checkpoint(), "format_version": 999}
+    buffer = io.BytesIO()
+    torch.save(newer, buffer)
+    with pytest.raises(CheckpointError, match="the checkpoint bytes has checkpoint format_version 999"):
+        from_bytes(buffer.getvalue())
+    with pytest.raises(CheckpointError, match="not a readable detector checkpoint"):
+        from_bytes(b"junk")
+
+
 def test_atomic_save_keeps_the_old_file_when_writing_fails(tmp_path, monkeypatch):
     target = atomic_torch_save({"v": 1}, tmp_path / "x.pt")
 
