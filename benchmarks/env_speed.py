@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from timing import time_blocks  # benchmarks/timing.py, beside this script
 from tqdm import tqdm
 
 from rcnf_gym.envs.libero_env import NOOP_ACTION, LiberoEnv
@@ -23,18 +24,6 @@ from rcnf_gym.envs.libero_scene import load_init_states, make_raw_env
 from rcnf_gym.envs.tasks import LIBERO10_TASKS
 
 OUT = Path(__file__).parent / "results"
-
-
-def time_blocks(step_fns: dict, actions: np.ndarray, block: int) -> dict[str, float]:
-    """Seconds per step for each stepping function, run in alternating blocks of ``block`` steps."""
-    spent = dict.fromkeys(step_fns, 0.0)
-    for start in range(0, len(actions), block):
-        for name, fn in step_fns.items():
-            t0 = time.perf_counter()
-            for a in actions[start : start + block]:
-                fn(a)
-            spent[name] += time.perf_counter() - t0
-    return {name: s / len(actions) for name, s in spent.items()}
 
 
 def bench_task(index: int, steps: int, block: int, resets: int) -> dict:

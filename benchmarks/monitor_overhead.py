@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from timing import time_blocks  # benchmarks/timing.py, beside this script
 
 from rcnf_gym.eval.evaluate import checkpoint_path
 from rcnf_gym.wrappers import RCNFMonitorWrapper
@@ -63,15 +64,12 @@ def main() -> None:
             envs[name] = RCNFMonitorWrapper(base, det, score_every=k)
     shape = (args.steps, *base.action_space.shape)
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, shape).astype(np.float32)
-    spent = dict.fromkeys(envs, 0.0)
-    for start in range(0, args.steps, args.block):
-        for name, env in envs.items():
-            env.reset(seed=start)
-            t0 = time.perf_counter()
-            for a in actions[start : start + args.block]:
-                env.step(a)
-            spent[name] += time.perf_counter() - t0
-    per_step = {k: v / args.steps for k, v in spent.items()}
+    per_step = time_blocks(
+        {name: env.step for name, env in envs.items()},
+        actions,
+        args.block,
+        before_block=lambda name, start: envs[name].reset(seed=start),
+    )
     rows = []
     for name, det in detectors.items():
         window = envs[name].window.arrays()

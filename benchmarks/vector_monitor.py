@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from timing import time_blocks  # benchmarks/timing.py, beside this script
 
 import rcnf_gym  # noqa: F401  (registers the ids)
 from rcnf_gym.eval.evaluate import checkpoint_path
@@ -60,17 +60,15 @@ def main() -> None:
         envs = stacks(n, detector)
         rng = np.random.default_rng(n)
         actions = rng.uniform(-0.3, 0.3, (args.steps, n, 4)).astype(np.float32)
-        spent = dict.fromkeys(envs, 0.0)
-        for start in range(0, args.steps, args.block):
-            for name, env in envs.items():
-                env.reset(seed=start)
-                t0 = time.perf_counter()
-                for a in actions[start : start + args.block]:
-                    env.step(a)
-                spent[name] += time.perf_counter() - t0
-        plain = n * args.steps / spent["no monitor"]
-        for name, seconds in spent.items():
-            rate = n * args.steps / seconds
+        per_step = time_blocks(
+            {name: env.step for name, env in envs.items()},
+            actions,
+            args.block,
+            before_block=lambda name, start, envs=envs: envs[name].reset(seed=start),
+        )
+        plain = n / per_step["no monitor"]
+        for name, seconds in per_step.items():
+            rate = n / seconds
             rows.append({"num_envs": n, "stack": name, "env_steps_per_s": rate, "relative": rate / plain})
         for env in envs.values():
             env.close()

@@ -32,7 +32,7 @@ from rcnf_gym.envs.camera import camera_transform
 from rcnf_gym.envs.checks import checked_action, checked_init_state_id
 from rcnf_gym.envs.model_snapshot import ModelSnapshot
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, project_to_image, split_points
-from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, resolve_task, task_by_index
+from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, task_spec
 
 NUM_LAYOUTS = 50
 LAYOUT_SEED_BASE = 1_000
@@ -85,7 +85,7 @@ class FetchPickPlaceEnv(gym.Env):
     ) -> None:
         from gymnasium_robotics.envs.fetch.pick_and_place import MujocoFetchPickAndPlaceEnv
 
-        self.spec_task: TaskSpec = _task_spec(task)
+        self.spec_task: TaskSpec = task_spec(task)
         if self.spec_task.family != "fetch":
             raise ValueError(
                 f"task={task!r} is a {self.spec_task.family} task; FetchPickPlaceEnv runs 'fetch' tasks"
@@ -113,7 +113,6 @@ class FetchPickPlaceEnv(gym.Env):
         self.horizon = None if horizon is None else int(horizon)
         self.terminate_on_success, self.settle_steps = bool(terminate_on_success), int(settle_steps)
         self.num_points = int(num_points)
-        self.point_source_name = point_source
         self._build_points()
         self._arm_qpos = np.array(
             [self.model.jnt_qposadr[self._joint(j)] for j in ARM_JOINTS + FINGER_JOINTS]
@@ -131,25 +130,24 @@ class FetchPickPlaceEnv(gym.Env):
         if self.include_rgb:
             obs_spaces["rgb"] = spaces.Box(0, 255, (self.camera_height, self.camera_width, 3), np.uint8)
         self.observation_space = spaces.Dict(obs_spaces)
-        self.init_states = range(NUM_LAYOUTS)
         self.init_state_id = -1
         self.elapsed_steps = 0
         self._closed = False
 
     # ------------------------------------------------------------------ set-up
     def _joint(self, name: str) -> int:
-        return self._named(name, 3)  # mjOBJ_JOINT
+        return self._named(name, "mjOBJ_JOINT")
 
     def _site(self, name: str) -> int:
-        return self._named(name, 6)  # mjOBJ_SITE
+        return self._named(name, "mjOBJ_SITE")
 
     def _body(self, name: str) -> int:
-        return self._named(name, 1)  # mjOBJ_BODY
+        return self._named(name, "mjOBJ_BODY")
 
-    def _named(self, name: str, kind: int) -> int:
+    def _named(self, name: str, kind: str) -> int:
         import mujoco
 
-        index = mujoco.mj_name2id(self.model, kind, name)
+        index = mujoco.mj_name2id(self.model, getattr(mujoco.mjtObj, kind), name)
         if index < 0:
             raise RuntimeError(f"{name!r} not in the Fetch model (gymnasium-robotics version?)")
         return int(index)
@@ -178,12 +176,11 @@ class FetchPickPlaceEnv(gym.Env):
         self.cube_points.transform = camera_transform(
             self.handles, self.camera_name, self.camera_height, self.camera_width
         )
-        success = False
         for _ in range(self.settle_steps):
-            success = self._step_fetch(np.array([0, 0, 0, 1.0]))
+            self._step_fetch(np.array([0, 0, 0, 1.0]))
         self.elapsed_steps = 0
         obs, clipped = self._observe()
-        return obs, self._info(success or self._success(), clipped)
+        return obs, self._info(self._success(), clipped)
 
     def step(self, action):
         self._check_open()
@@ -338,11 +335,3 @@ class FetchPickPlaceEnv(gym.Env):
     def _check_open(self) -> None:
         if self._closed:
             raise RuntimeError("FetchPickPlaceEnv is closed; make a new one")
-
-
-def _task_spec(task: int | str | TaskSpec) -> TaskSpec:
-    """A task by index over every task (13 is Fetch), by name or prompt, or as given."""
-    if isinstance(task, TaskSpec):
-        return task
-    is_index = isinstance(task, int | np.integer) and not isinstance(task, bool)
-    return task_by_index(int(task)) if is_index else resolve_task(task)

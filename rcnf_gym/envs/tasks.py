@@ -170,6 +170,31 @@ def task_by_index(index: int) -> TaskSpec:
     return INDEXED_TASKS[int(index)]
 
 
+def task_spec(task: int | str | TaskSpec) -> TaskSpec:
+    """A task as given, by an index over every task (:func:`task_by_index`), or by name or prompt
+    (:func:`resolve_task`): how the experts and the Fetch env take ``task``.
+
+    >>> task_spec(13).name, task_spec("put both moka pots on the stove").index
+    ('FetchPickAndPlace', 8)
+    """
+    if isinstance(task, TaskSpec):
+        return task
+    is_index = not isinstance(task, bool | str) and hasattr(task, "__index__")
+    return task_by_index(int(task)) if is_index else resolve_task(task)
+
+
+def find_task(name: str) -> TaskSpec | None:
+    """The task of a name or prompt, or None for one no task has (a user's own task).
+
+    >>> find_task("FetchPickAndPlace").family, find_task("my_own_task")
+    ('fetch', None)
+    """
+    try:
+        return resolve_task(name)
+    except ValueError:
+        return None
+
+
 def task_names() -> list[str]:
     """The LIBERO names of the ten tasks, in index order."""
     return [t.name for t in LIBERO10_TASKS]

@@ -72,8 +72,10 @@ def write_evaluation(
             plot_score_curves(picks, out / f"score_curves_{name}.png", f"{name}: {label}", warmup)
     if any(e.anomaly for eps in scored.values() for e in eps):
         plot_roc_pr(scored, out / "roc_pr.png")
-    tasks = {e.task for eps in scored.values() for e in eps}
-    benchmark = "FetchAnomaly" if tasks and all(t.startswith("Fetch") for t in tasks) else "LIBERO-Anomaly-10"
+    from rcnf_gym.envs.tasks import find_task
+
+    families = {getattr(find_task(e.task), "family", "") for eps in scored.values() for e in eps}
+    benchmark = "FetchAnomaly" if families == {"fetch"} else "LIBERO-Anomaly-10"
     write_report(results, out, ablations=ablations if len(ablations) > 1 else (), benchmark=benchmark)
     return results
 

@@ -24,12 +24,10 @@ def control_period_ms(task: str) -> float:
     >>> control_period_ms("FetchPickAndPlace"), control_period_ms("my_own_task")
     (40.0, 50.0)
     """
-    from rcnf_gym.envs.tasks import resolve_task
+    from rcnf_gym.envs.tasks import find_task
 
-    try:
-        return float(resolve_task(task).control_period_ms)
-    except ValueError:
-        return CONTROL_PERIOD_MS
+    spec = find_task(task)
+    return CONTROL_PERIOD_MS if spec is None else float(spec.control_period_ms)
 
 
 def frame_metrics(scores: np.ndarray, labels: np.ndarray) -> dict[str, float]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import TYPE_CHECKING
 
-from rcnf_gym.envs.tasks import resolve_task, task_by_index
+from rcnf_gym.envs.tasks import task_spec
 
 if TYPE_CHECKING:
     from rcnf_gym.experts.base import Expert
@@ -38,8 +38,7 @@ EXPERTS: dict[int, str] = {
 def make_expert(task: int | str, seed: int | None = None) -> Expert:
     """The scripted expert of a task: an index over every task (0-9 LIBERO-10, 10-12 the book
     variants, 13 Fetch; :func:`~rcnf_gym.envs.tasks.task_by_index`), a task name or a prompt."""
-    is_index = isinstance(task, int) and not isinstance(task, bool)
-    spec = task_by_index(task) if is_index else resolve_task(task)
+    spec = task_spec(task)
     module_name, class_name = EXPERTS[spec.index].split(":")
     cls = getattr(import_module(module_name), class_name)
     return cls(task=spec, seed=seed)

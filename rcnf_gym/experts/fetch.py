@@ -19,8 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from rcnf_gym.envs.adapter import eef_position
-from rcnf_gym.envs.fetch_env import _task_spec
-from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec
+from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, task_spec
 
 POS_SCALE = 0.05
 OPEN, CLOSE = 1.0, -1.0
@@ -33,7 +32,7 @@ class FetchExpert:
     task_indices: ClassVar[tuple[int, ...]] = (FETCH_TASK_INDEX,)
 
     def __init__(self, task: int | str | TaskSpec = FETCH_TASK_INDEX, seed: int | None = None) -> None:
-        self.task = _task_spec(task)
+        self.task = task_spec(task)
         if self.task.index not in self.task_indices:
             raise ValueError(f"FetchExpert solves tasks {self.task_indices}, not {self.task.index}")
         self.reset(seed)

@@ -28,7 +28,12 @@ def test_observations_are_in_the_space_with_the_shared_robot_state_layout(fetch)
     assert info["points_clipped"] == 0
     assert set(info["object_poses"]) == {"object0", "target"}
     assert info["task_name"] == "FetchPickAndPlace" and info["init_state_id"] == 3
-    assert isinstance(fetch, RobotSceneAdapter) and adapter_for(gym.make("FetchPickPlace-v0")) is not None
+    assert isinstance(fetch, RobotSceneAdapter)
+    made = gym.make("FetchPickPlace-v0")
+    try:
+        assert adapter_for(made) is made.unwrapped  # through gym.make's wrappers
+    finally:
+        made.close()
     from rcnf_gym.envs.camera import pixels_to_normalised, project_to_pixels
 
     cube = info["object_poses"]["object0"][:3]
