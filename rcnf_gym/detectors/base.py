@@ -200,29 +200,47 @@ class Detector(abc.ABC):
         alpha: float = 0.05,
         batch_size: int = 256,
         level: str = "episode",
+        pooled: bool | None = None,
     ) -> dict[str, float]:
         """Set ``self.thresholds`` to Upper_T = mu_T + Q_{1-alpha}(D_T) per task (see :mod:`.calibration`).
 
-        ``level="episode"`` (S2 windows must carry ``episode``) bounds the share of normal episodes
+        ``level="episode"`` (the windows must carry ``episode``) bounds the share of normal episodes
         with any alarm by ``alpha``; ``level="window"`` the share of normal windows above threshold.
+
+        ``pooled`` (the default): the deviations come from both splits, around both splits' mean.
+        A static threshold does not depend on mu_T (mu + Q(D - mu) = Q(D)), so Eq. 7's split only
+        withholds S1's episodes, and init states, from the quantile; pooling uses them.
+        ``pooled=False`` is the paper's use: mu_T from ``s1``, the deviations from ``s2``.
         """
         from rcnf_gym.detectors.calibration import task_thresholds
 
         if level not in ("episode", "window"):
             raise ValueError(f"level={level!r}; expected 'episode' or 'window'")
-        sc1, t1 = self.score_dataset(s1, batch_size)
-        sc2, t2, episodes = self._score_windows(s2, batch_size)
+        pooled = True if pooled is None else bool(pooled)
+        sc1, t1, e1 = self._score_windows(s1, batch_size)
+        sc2, t2, e2 = self._score_windows(s2, batch_size)
         if level == "window":
             episodes = None
-        elif episodes is None:
+        elif e2 is None or (pooled and e1 is None):
             raise ValueError(
-                "level='episode' needs each S2 window's 'episode' id (HDF5WindowDataset and "
+                "level='episode' needs each calibration window's 'episode' id (HDF5WindowDataset and "
                 "ArrayWindowDataset.from_episodes give it); pass level='window' to calibrate per window"
             )
+        else:  # episode ids of the two splits kept apart
+            episodes = ([f"s1/{e}" for e in e1] if pooled else []) + [f"s2/{e}" for e in e2]
+        if pooled:
+            sc1 = sc2 = np.concatenate([sc1, sc2])
+            t1 = t2 = list(t1) + list(t2)
         self.thresholds = task_thresholds(sc1, t1, sc2, t2, alpha=alpha, episodes_s2=episodes)
-        self.calibration = {"alpha": float(alpha), "level": level, "n_s1": len(sc1), "n_s2": len(sc2)}
+        self.calibration = {
+            "alpha": float(alpha),
+            "level": level,
+            "pooled": pooled,
+            "n_s1": len(s1),
+            "n_s2": len(s2),
+        }
         if episodes is not None:
-            self.calibration["n_s2_episodes"] = len(set(episodes))
+            self.calibration["n_episodes"] = len(set(episodes))
         return dict(self.thresholds)
 
     def threshold(self, task: str) -> float:

@@ -22,7 +22,13 @@ from pathlib import Path
 from typing import Any
 
 from rcnf_gym.detectors.faildetect.config import FailDetectConfig
-from rcnf_gym.detectors.rcnf.cli import add_tasks_argument, task_names
+from rcnf_gym.detectors.rcnf.cli import (
+    add_calibration_arguments,
+    add_tasks_argument,
+    calibrate_from_args,
+    print_thresholds,
+    task_names,
+)
 
 KINDS = ("faildetect", "mahalanobis", "knn")
 _FD = FailDetectConfig()
@@ -41,13 +47,7 @@ def add_train_baseline_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<kind>)")
     p.add_argument("--window", type=int, default=_FD.window, help="frames per window T (default: 12)")
     p.add_argument("--stride", type=int, default=1, help="frames between consecutive windows (default: 1)")
-    p.add_argument("--alpha", type=float, default=0.05, help="calibration level (default: 0.05)")
-    p.add_argument(
-        "--level",
-        choices=["episode", "window"],
-        default="episode",
-        help="what alpha bounds: normal episodes with any alarm (default) or normal windows (not faildetect)",
-    )
+    add_calibration_arguments(p)  # faildetect: --level episode only, and its own band's split
     p.add_argument("--no-calibrate", action="store_true", help="skip calibration on calib1/calib2")
     p.add_argument("--seed", type=int, default=0)
     fd = p.add_argument_group("faildetect")
@@ -117,12 +117,8 @@ def run_train_baseline(args: argparse.Namespace) -> int:
     if args.no_calibrate:
         print("not calibrated (--no-calibrate)")
     elif all(len(splits.get(k, ())) for k in ("calib1", "calib2")):
-        det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha, level=args.level)
-        print(
-            f"thresholds (alpha={args.alpha}{', max of each functional band' if args.kind == 'faildetect' else ''}):"
-        )
-        for key, value in sorted(det.thresholds.items()):
-            print(f"  {value:12.4f}  {key}")
+        calibrate_from_args(det, splits, args)
+        print_thresholds(det)
     else:
         print("not calibrated: the data has no calib1/calib2 windows (run `rcnf-gym calibrate` later)")
     path = det.save(out / "model.pt")

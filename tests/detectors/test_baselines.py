@@ -67,12 +67,36 @@ def test_calibrate_per_episode_or_per_window(splits):
     s1, s2 = splits["calib1"], splits["calib2"]
     sc1, t1 = det.score_dataset(s1)
     sc2, t2 = det.score_dataset(s2)
-    by_episode = det.calibrate(s1, s2, alpha=0.25)
-    assert det.calibration["level"] == "episode" and det.calibration["n_s2_episodes"] == len(set(s2.episode))
+    by_episode = det.calibrate(s1, s2, alpha=0.25, pooled=False)  # the paper's split use
+    assert det.calibration["level"] == "episode" and det.calibration["n_episodes"] == len(set(s2.episode))
     assert by_episode == task_thresholds(sc1, t1, sc2, t2, alpha=0.25, episodes_s2=s2.episode)
-    by_window = det.calibrate(s1, s2, alpha=0.25, level="window")
+    by_window = det.calibrate(s1, s2, alpha=0.25, level="window", pooled=False)
     assert by_window == task_thresholds(sc1, t1, sc2, t2, alpha=0.25)
     assert all(by_window[k] < by_episode[k] for k in by_window)
+
+
+def test_pooled_calibration_is_the_quantile_of_both_splits_episode_maxima(splits):
+    from rcnf_gym.detectors.calibration import conformal_quantile
+
+    det = MahalanobisDetector().fit(splits["train"])
+    s1, s2 = splits["calib1"], splits["calib2"]
+    pooled = det.calibrate(s1, s2, alpha=0.25)  # the default
+    assert det.calibration["pooled"] and det.calibration["n_episodes"] == len(set(s1.episode)) + len(
+        set(s2.episode)
+    )
+    for task in pooled:  # mu_T cancels: the threshold is the quantile of the episodes' largest scores
+        maxima = []
+        for split in (s1, s2):
+            sc, tasks = det.score_dataset(split)
+            ep = np.asarray(split.episode)
+            mine = np.asarray(tasks) == task
+            maxima += [sc[mine & (ep == e)].max() for e in np.unique(ep[mine])]
+        assert pooled[task] == pytest.approx(conformal_quantile(maxima, 0.75), abs=1e-9)
+    assert det.calibrate(s2, s1, alpha=0.25) == pytest.approx(pooled)  # which split is S1 no longer matters
+    by_window = det.calibrate(s1, s2, alpha=0.25, level="window")
+    assert all(by_window[k] < pooled[k] for k in pooled)
+    with pytest.raises(ValueError, match="level='frame'; expected 'episode' or 'window'"):
+        det.calibrate(s1, s2, level="frame")
     with pytest.raises(ValueError, match="level='frame'; expected 'episode' or 'window'"):
         det.calibrate(s1, s2, level="frame")
 

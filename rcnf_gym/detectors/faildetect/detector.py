@@ -128,10 +128,12 @@ class FailDetectDetector(Detector):
         batch_size: int = 256,
         min_support: float = 0.5,
         level: str = "episode",
+        pooled: bool | None = None,
     ) -> dict[str, float]:
         """Fit one functional band per task (centre and shape on ``s1``, width on ``s2``).
 
-        The band bounds whole normal trajectories (``level="episode"``, the only level it has).
+        The band bounds whole normal trajectories (``level="episode"``, the only level it has). Its
+        centre varies over time and does not cancel, so the splits stay apart (``pooled=True`` raises).
 
         Sets ``self.thresholds`` to each band's maximum (see the module docs) and returns them;
         the bands themselves go to ``self.calibration["bands"]`` (saved with the detector).
@@ -139,6 +141,11 @@ class FailDetectDetector(Detector):
         if level != "episode":
             raise ValueError(
                 f"level={level!r}: FailDetect's functional band is per episode; expected 'episode'"
+            )
+        if pooled:
+            raise ValueError(
+                "pooled=True: FailDetect's band takes its centre from s1 and its width from s2; "
+                "expected pooled=None or False"
             )
         c1, c2 = self.score_episodes(s1, batch_size), self.score_episodes(s2, batch_size)
         self._bands = task_bands(c1, c2, alpha=alpha, min_support=min_support)

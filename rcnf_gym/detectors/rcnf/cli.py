@@ -56,16 +56,8 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--hidden", type=int, default=_DEFAULTS.hidden, help="RCPQNet width (default: %(default)s)"
     )
     p.add_argument("--flow-steps", type=int, default=_DEFAULTS.flow_steps, help="K (default: 12)")
-    p.add_argument(
-        "--alpha", type=float, default=0.05, help="calibration level after training (default: 0.05)"
-    )
     p.add_argument("--no-calibrate", action="store_true", help="skip calibration on calib1/calib2")
-    p.add_argument(
-        "--level",
-        choices=["episode", "window"],
-        default="episode",
-        help="what alpha bounds: normal episodes with any alarm (default) or normal windows above threshold",
-    )
+    add_calibration_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
     return p
@@ -76,22 +68,42 @@ def add_calibrate_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "calibrate",
         help="set per-task thresholds of a trained detector",
-        description="Upper_T = mu_T + Q_{1-alpha}(D_T) per task: mu_T the mean score on split calib1, "
-        "D_T the deviations from it on calib2. Stores the thresholds in the checkpoint.",
+        description="Upper_T = mu_T + Q_{1-alpha}(D_T) per task, from the calib1 and calib2 episodes "
+        "(pooled; --split-calibration: mu_T from calib1, D_T from calib2 only, as in the paper). "
+        "Stores the thresholds in the checkpoint.",
     )
     p.add_argument("--model", type=Path, default=Path("runs/rcnf/model.pt"), help="detector checkpoint")
     p.add_argument("--data", type=Path, required=True, help="HDF5 demonstrations file")
     p.add_argument("--stride", type=int, default=1)
-    p.add_argument("--alpha", type=float, default=0.05)
     p.add_argument("--out", type=Path, default=None, help="where to write (default: overwrite --model)")
+    add_calibration_arguments(p)
+    p.set_defaults(func=run_calibrate)
+    return p
+
+
+def add_calibration_arguments(p: argparse.ArgumentParser) -> None:
+    """``--alpha``, ``--level`` and ``--split-calibration``: how thresholds come from calib1/calib2."""
+    p.add_argument("--alpha", type=float, default=0.05, help="calibration level (default: 0.05)")
     p.add_argument(
         "--level",
         choices=["episode", "window"],
         default="episode",
         help="what alpha bounds: normal episodes with any alarm (default) or normal windows above threshold",
     )
-    p.set_defaults(func=run_calibrate)
-    return p
+    p.add_argument(
+        "--split-calibration",
+        action="store_true",
+        help="the paper's use of the two splits: mu_T from calib1, the deviations from calib2 only "
+        "(default: the deviations of both splits' episodes; a static threshold does not depend on mu_T)",
+    )
+
+
+def calibrate_from_args(det: Any, splits: dict[str, Any], args: argparse.Namespace) -> dict[str, float]:
+    """``det.calibrate`` on ``splits``' calib1/calib2 with the options of :func:`add_calibration_arguments`."""
+    pooled = False if args.split_calibration else None  # None: the detector's own default
+    return det.calibrate(
+        splits["calib1"], splits["calib2"], alpha=args.alpha, level=args.level, pooled=pooled
+    )
 
 
 def add_tasks_argument(p: argparse.ArgumentParser) -> None:
@@ -126,9 +138,16 @@ def _splits(path: Path, window: int, stride: int, tasks: list[str] | None = None
     return open_window_splits(path, window, stride, tasks=tasks)
 
 
-def _print_thresholds(det: Any) -> None:
-    alpha, level = det.calibration.get("alpha"), det.calibration.get("level", "window")
-    print(f"thresholds (alpha={alpha}, per {level}):")
+def print_thresholds(det: Any) -> None:
+    """One line per task: the calibrated threshold, after a line saying how it was calibrated."""
+    cal = det.calibration
+    if cal.get("method") == "functional_band":
+        how = "max of each functional band"
+    else:
+        how = f"per {cal.get('level', 'window')}, " + ("both splits" if cal.get("pooled") else "calib2")
+        if "n_episodes" in cal:
+            how += f", {cal['n_episodes']} episodes"
+    print(f"thresholds (alpha={cal.get('alpha')}, {how}):")
     for key, value in sorted(det.thresholds.items()):
         print(f"  {value:10.4f}  {key}")
 
@@ -165,9 +184,9 @@ def run_train(args: argparse.Namespace) -> int:
     )
     if not args.no_calibrate:
         if all(len(splits.get(k, ())) for k in ("calib1", "calib2")):
-            det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha, level=args.level)
+            calibrate_from_args(det, splits, args)
             det.save(args.out / "model.pt")
-            _print_thresholds(det)
+            print_thresholds(det)
         else:
             print("not calibrated: the data has no calib1/calib2 windows (run `rcnf-gym calibrate` later)")
     print(f"wrote {args.out / 'model.pt'}")
@@ -183,8 +202,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
     empty = [k for k in ("calib1", "calib2") if not len(splits.get(k, ()))]
     if empty:
         raise SystemExit(f"error: {str(args.data)!r} has no windows in split(s) {empty}: cannot calibrate")
-    det.calibrate(splits["calib1"], splits["calib2"], alpha=args.alpha, level=args.level)
+    calibrate_from_args(det, splits, args)
     out = det.save(args.out or args.model)
-    _print_thresholds(det)
+    print_thresholds(det)
     print(f"wrote {out}")
     return 0

@@ -56,7 +56,7 @@ def test_train_then_calibrate(parser, demos, tmp_path, capsys):
     det = load(out / "model.pt")
     assert det.config.window == 6 and len(det.history) == 2
     assert set(det.thresholds) == {"task_right", "task_up"} and det.calibration["alpha"] == 0.05
-    assert "thresholds (alpha=0.05, per episode)" in capsys.readouterr().out
+    assert "thresholds (alpha=0.05, per episode, both splits" in capsys.readouterr().out
 
     args = parser.parse_args(["calibrate", "--model", str(out / "model.pt"), "--data", str(data), "--alpha", "0.2",
                               "--out", str(tmp_path / "cal.pt"), "--stride", "2"])  # fmt: skip
@@ -66,6 +66,16 @@ def test_train_then_calibrate(parser, demos, tmp_path, capsys):
     assert recal.calibration["alpha"] == 0.2
     for key in det.thresholds:
         assert recal.thresholds[key] <= det.thresholds[key]  # a lower quantile of the same scores
+
+    args = parser.parse_args(["calibrate", "--model", str(out / "model.pt"), "--data", str(data),
+                              "--out", str(tmp_path / "split.pt"), "--split-calibration"])  # fmt: skip
+    assert args.func(args) == 0
+    assert "per episode, calib2" in capsys.readouterr().out
+    split = load(tmp_path / "split.pt")
+    assert (
+        split.calibration["pooled"] is False
+        and split.calibration["n_episodes"] < det.calibration["n_episodes"]
+    )
 
 
 def test_ablation_flag_and_missing_file(parser, demos, tmp_path):

@@ -105,7 +105,7 @@ def test_calibrate_sets_upper_t_per_task(tiny_detector, data):
     s1 = ArrayWindowDataset(data.points[::2], data.robot_state[::2], data.task[::2])
     s2 = ArrayWindowDataset(data.points[1::2], data.robot_state[1::2], data.task[1::2])
     try:
-        th = tiny_detector.calibrate(s1, s2, alpha=0.1)
+        th = tiny_detector.calibrate(s1, s2, alpha=0.1, pooled=False)
         sc1 = tiny_detector.score(s1.get_batch(np.arange(len(s1))))
         sc2 = tiny_detector.score(s2.get_batch(np.arange(len(s2))))
         expected = task_thresholds(sc1, s1.task, sc2, s2.task, alpha=0.1)
