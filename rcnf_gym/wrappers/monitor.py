@@ -88,6 +88,13 @@ def detector_window(detector) -> int:
     raise ValueError(f"cannot tell the window length of {type(detector).__name__}; pass window=")
 
 
+def checked_score_every(score_every: Any) -> int:
+    """``score_every`` as an int, or a ``ValueError`` naming the bad value."""
+    if isinstance(score_every, bool) or not isinstance(score_every, int | np.integer) or score_every < 1:
+        raise ValueError(f"score_every={score_every!r}; expected an int >= 1 (steps)")
+    return int(score_every)
+
+
 def resolve_threshold(detector, task: str, threshold: float | dict | None, t: Any = None) -> Any:
     """The user's threshold (a float, or a dict per task), else the detector's calibrated one.
 
@@ -130,8 +137,7 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         threshold: float | dict | None = None,
         score_every: int = 1,
     ) -> None:
-        if isinstance(score_every, bool) or not isinstance(score_every, int | np.integer) or score_every < 1:
-            raise ValueError(f"score_every={score_every!r}; expected an int >= 1 (steps)")
+        checked_score_every(score_every)
         gym.utils.RecordConstructorArgs.__init__(
             self, window=window, threshold=threshold, score_every=score_every
         )
@@ -185,7 +191,9 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
 
     Handles gymnasium 1.x next-step autoreset: the step after a sub-env ends returns its reset
     observation, which starts that sub-env's window afresh. ``infos`` get the same three keys as
-    :class:`RCNFMonitorWrapper`, as arrays over the sub-envs (with gymnasium's ``_key`` masks).
+    :class:`RCNFMonitorWrapper`, as arrays over the sub-envs (with gymnasium's ``_key`` masks), with
+    the same values. ``score_every=k`` scores a sub-env at its frames 0, k, 2k, ... (the sub-envs due
+    in one batched call, none when none is due) and repeats its last score and verdict in between.
     """
 
     def __init__(
@@ -194,7 +202,9 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
         detector,
         window: int | None = None,
         threshold: float | dict | None = None,
+        score_every: int = 1,
     ) -> None:
+        self.score_every = checked_score_every(score_every)
         super().__init__(env)
         self.detector = detector
         length = window or detector_window(detector)
@@ -202,6 +212,9 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
         self.threshold_setting = threshold
         self.restart_next = np.zeros(self.num_envs, dtype=bool)
         self.t = np.zeros(self.num_envs, dtype=np.int64)  # each sub-env's frame index
+        self.last_score = np.full(self.num_envs, np.nan)
+        self.last_threshold = np.full(self.num_envs, np.nan)
+        self.last_detected = np.zeros(self.num_envs, dtype=bool)
 
     def reset(self, *, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
@@ -225,25 +238,26 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
 
     def _score(self, infos: dict) -> dict:
         tasks = [str(t) for t in infos["task_name"]]
-        arrays = [w.arrays() for w in self.windows]
-        batch = {
-            "points": np.stack([a[0] for a in arrays]),
-            "robot_state": np.stack([a[1] for a in arrays]),
-            "task": tasks,
-        }
-        scores = np.asarray(self.detector.score(batch), dtype=np.float64)
-        thresholds = np.array(
-            [
-                float(resolve_threshold(self.detector, task, self.threshold_setting, int(t)))
-                for task, t in zip(tasks, self.t, strict=True)
-            ]
-        )
-        full = np.array([w.full for w in self.windows])
+        due = np.flatnonzero(self.t % self.score_every == 0)
+        if due.size:
+            arrays = [self.windows[i].arrays() for i in due]
+            batch = {
+                "points": np.stack([a[0] for a in arrays]),
+                "robot_state": np.stack([a[1] for a in arrays]),
+                "task": [tasks[i] for i in due],
+            }
+            scores = np.asarray(self.detector.score(batch), dtype=np.float64)
+            for i, score in zip(due, scores, strict=True):
+                threshold = float(
+                    resolve_threshold(self.detector, tasks[i], self.threshold_setting, int(self.t[i]))
+                )
+                self.last_score[i], self.last_threshold[i] = score, threshold
+                self.last_detected[i] = self.windows[i].full and score > threshold
         infos = dict(infos)
         mask = np.ones(self.num_envs, dtype=bool)
-        infos["anomaly_score"], infos["_anomaly_score"] = scores, mask
-        infos["anomaly_threshold"], infos["_anomaly_threshold"] = thresholds, mask.copy()
-        infos["anomaly_detected"], infos["_anomaly_detected"] = full & (scores > thresholds), mask.copy()
+        infos["anomaly_score"], infos["_anomaly_score"] = self.last_score.copy(), mask
+        infos["anomaly_threshold"], infos["_anomaly_threshold"] = self.last_threshold.copy(), mask.copy()
+        infos["anomaly_detected"], infos["_anomaly_detected"] = self.last_detected.copy(), mask.copy()
         return infos
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from monitor_standins import libero_like_observation_space
 
-from rcnf_gym.wrappers import RCNFMonitorWrapper
+from rcnf_gym.wrappers import RCNFMonitorWrapper, VectorRCNFMonitor
 
 
 class Line(gym.Env):
@@ -34,9 +34,11 @@ class LastX:
 
     def __init__(self):
         self.calls = 0
+        self.sizes = []
 
     def score(self, batch):
         self.calls += 1
+        self.sizes.append(len(batch["task"]))
         return np.asarray(batch["robot_state"])[:, -1, 9].astype(np.float64)
 
     def threshold(self, task):
@@ -69,3 +71,24 @@ def test_score_every_one_is_every_step_and_bad_values_raise():
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="score_every="):
             RCNFMonitorWrapper(Line(), detector, score_every=bad)
+
+
+def test_vector_monitor_score_every_matches_the_per_env_monitor_and_batches_the_sub_envs_due():
+    """Sub-envs out of step (episodes of 4 and 6 steps): each is scored at its own frames 0, 3, 6, ..."""
+    makers = [lambda n=n: gym.wrappers.TimeLimit(Line(), n) for n in (4, 6)]
+    detector = LastX()
+    vec = VectorRCNFMonitor(gym.vector.SyncVectorEnv(makers), detector, score_every=3)
+    per_env = gym.vector.SyncVectorEnv(
+        [lambda m=m: RCNFMonitorWrapper(m(), LastX(), score_every=3) for m in makers]
+    )
+    infos_vec, infos_ref = vec.reset(seed=0)[1], per_env.reset(seed=0)[1]
+    for step in range(14):  # crosses several autoresets of both
+        for key in ("anomaly_score", "anomaly_threshold", "anomaly_detected"):
+            np.testing.assert_array_equal(infos_vec[key], infos_ref[key], err_msg=f"{key} at step {step}")
+        assert infos_vec["anomaly_score"].dtype == np.float64 and infos_vec["anomaly_detected"].dtype == bool
+        actions = np.zeros((2, 7), np.float32)
+        infos_vec, infos_ref = vec.step(actions)[4], per_env.step(actions)[4]
+    assert detector.calls < 15 and sum(detector.sizes) < 2 * 15  # not every sub-env every step
+    assert max(detector.sizes) == 2  # the sub-envs due together go in one call
+    with pytest.raises(ValueError, match="score_every=0"):
+        VectorRCNFMonitor(gym.vector.SyncVectorEnv(makers), detector, score_every=0)
