@@ -1,10 +1,14 @@
-"""Task success with and without recovery, where recovery can help: the book knocked out of the hand.
+"""Task success with and without recovery, where recovery can help: the object knocked out of the hand.
 
     python benchmarks/recovery.py [--detector runs/demo/rcnf] [--threshold calibrated -1.5] [--episodes 10]
+    python benchmarks/recovery.py --tasks fetch --detector runs/fetch/rcnf --horizon 200
+
+Any task of either family (``--tasks``: indices, names or ``fetch``; the default is the book task).
 
 The scenario (``knock``): a transient :class:`~rcnf_gym.wrappers.anomalies.Slippage`: as soon as
-the expert has lifted the book 3 cm (plus a delay of 0-4 steps) the finger friction drops to zero
-for ``--duration`` steps; the book slips out, falls 3-6 cm back onto the table and stays upright;
+the expert has lifted the object 3 cm (plus a delay of 0-4 steps) the finger friction drops to zero
+for ``--duration`` steps; the object slips out and falls back onto the table (the book: 3-6 cm, and
+it stays upright);
 then the friction is back, so a re-grasp holds. Each held-out episode (LIBERO ``test`` init states
 40-49, seeds from a block of the benchmark range) is rolled out under
 
@@ -17,8 +21,9 @@ then the friction is back, so a re-grasp holds. Each held-out episode (LIBERO ``
   planner or a human to take over: never a success by itself, it says how often and how early;
 
 and the same three on ``normal`` episodes (no anomaly), where false alarms must not cost success.
-Success is LIBERO's own predicate at the end of the episode (the expert done and 10 idle steps, or
-``--horizon`` steps). Extra steps are counted against the normal, monitor-only episode of the same
+Success is the env's own predicate (LIBERO's, Fetch's) at the end of the episode (the expert done
+and 10 idle steps, or ``--horizon`` steps: by default the task's own episode length, 520 on LIBERO
+and 100 on Fetch, where a re-grasp needs more). Extra steps are counted against the normal, monitor-only episode of the same
 init state and seed. The monitor-only outcome does not depend on the threshold, so it is rolled
 once and its alarms are counted at every threshold.
 
@@ -26,7 +31,7 @@ once and its alarms are counted at every threshold.
 detector of ``rcnf-gym demo`` (``runs/demo/rcnf``) is used if it exists; otherwise a small RC-NF
 is trained into ``--workdir`` (``/tmp`` by default) from 16 book demonstrations, 8 epochs, exactly
 as the demo does (about 15 minutes on 2 cores on top of the benchmark's own ~10). The output says
-which. Writes ``benchmarks/results/recovery.{json,md}``.
+which. Writes ``benchmarks/results/recovery.{json,md}`` (``recovery_fetch.*`` for ``--tasks fetch``).
 """
 
 from __future__ import annotations
@@ -106,7 +111,9 @@ def run_episode(env, expert, task: int, init: int, seed: int, horizon: int) -> d
     replan = False
     for _ in range(horizon):
         if info.get("recovery_active", False):
-            action = np.zeros(7, np.float32)  # overridden by the homing; the policy waits
+            action = np.zeros(
+                env.action_space.shape, np.float32
+            )  # overridden by the homing; the policy waits
         else:
             action = expert(obs, info)
         obs, _, terminated, truncated, info = env.step(action)
@@ -196,12 +203,14 @@ def main() -> None:
         help="'calibrated' (default: the detector's own) and/or numbers; the recovery conditions run at each",
     )
     parser.add_argument(
-        "--tasks", type=int, nargs="+", default=[5], help="task indices (default: the book task 5)"
+        "--tasks", nargs="+", default=["5"], help="task indices, names or 'fetch' (default: the book task 5)"
     )
     parser.add_argument("--episodes", type=int, default=10, help="per task, over the test init states 40-49")
     parser.add_argument("--duration", type=int, default=10, help="steps of zero finger friction")
     parser.add_argument("--delay", type=int, nargs=2, default=(0, 4), help="steps after the 3 cm lift")
-    parser.add_argument("--horizon", type=int, default=520, help="steps per episode (libero_10's 520)")
+    parser.add_argument(
+        "--horizon", type=int, default=None, help="steps per episode (default: the task's own, 520 on LIBERO)"
+    )
     parser.add_argument("--target", default="last_normal", choices=("last_normal", "home"))
     parser.add_argument("--cooldown", type=int, default=20, help="StateRollbackWrapper's cooldown")
     parser.add_argument("--max-recoveries", type=int, default=3)
@@ -216,9 +225,9 @@ def main() -> None:
     import torch
     from tqdm import tqdm
 
-    from rcnf_gym.data.collect import SEED_BASE, SPLITS
+    from rcnf_gym.data.collect import SEED_BASE, SPLITS, make_task_env, parse_tasks
     from rcnf_gym.detectors import load
-    from rcnf_gym.envs.libero_env import LiberoEnv
+    from rcnf_gym.envs.tasks import task_by_index
     from rcnf_gym.experts import make_expert
     from rcnf_gym.wrappers import AnomalyInjectionWrapper, RCNFMonitorWrapper
     from rcnf_gym.wrappers.anomalies import Slippage
@@ -226,6 +235,8 @@ def main() -> None:
     from rcnf_gym.wrappers.recovery import ReplanWrapper, StateRollbackWrapper
 
     torch.set_num_threads(1)
+    args.tasks = parse_tasks(",".join(args.tasks))
+    horizons = {task: args.horizon or task_by_index(task).max_steps for task in args.tasks}
     ckpt, origin = find_detector(args.detector, args.workdir, args.train_epochs)
     detector = load(ckpt)
     print(f"detector: {origin}")
@@ -242,7 +253,7 @@ def main() -> None:
     bar = tqdm(total=len(jobs) * len(conditions), unit="ep", desc="recovery")
     start = time.perf_counter()
     for task in args.tasks:
-        base = LiberoEnv(task=task, horizon=None, terminate_on_success=False)
+        base = make_task_env(task, horizon=None, terminate_on_success=False)
         expert = make_expert(task)
         for scenario, handler, threshold in conditions:
             env = base
@@ -256,7 +267,7 @@ def main() -> None:
             elif handler == HANDLERS[2]:
                 env = ReplanWrapper(env)
             for job in (j for j in jobs if j[0] == task):
-                row = run_episode(env, expert, *job, horizon=args.horizon)
+                row = run_episode(env, expert, *job, horizon=horizons[task])
                 row.update(scenario=scenario, handler=handler, threshold_setting=threshold)
                 episodes.append(row)
                 bar.update(1)
@@ -301,17 +312,29 @@ def main() -> None:
         "tasks": args.tasks,
         "episodes_per_task": args.episodes,
         "knock": {"anomaly": "slippage", "delay": list(args.delay), "duration": args.duration},
-        "horizon": args.horizon,
+        "horizon": horizons,
         "rollback": {"target": args.target, "cooldown": args.cooldown, "max_recoveries": args.max_recoveries},
         "seconds": seconds,
         "results": results,
         "episodes": [{k: v for k, v in e.items() if k not in ("scores", "alarms")} for e in episodes],
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "recovery.json").write_text(json.dumps(report, indent=2, default=float))
+    stem = result_stem(args.tasks)
+    (args.out / f"{stem}.json").write_text(json.dumps(report, indent=2, default=float))
     table = markdown(report)
-    (args.out / "recovery.md").write_text(table)
+    (args.out / f"{stem}.md").write_text(table)
     print(table)
+
+
+def result_stem(tasks: list[int]) -> str:
+    """``recovery`` for the default book task, ``recovery_fetch`` for Fetch, else the task indices."""
+    from rcnf_gym.envs.tasks import FETCH_TASK_INDEX
+
+    if tasks == [5]:
+        return "recovery"
+    if tasks == [FETCH_TASK_INDEX]:
+        return "recovery_fetch"
+    return "recovery_tasks_" + "-".join(str(t) for t in tasks)
 
 
 def markdown(report: dict) -> str:
@@ -326,8 +349,8 @@ def markdown(report: dict) -> str:
     knock = report["knock"]
     lines = [
         f"**Recovery benchmark**: tasks {report['tasks']}, {report['episodes_per_task']} held-out episodes per task "
-        f"(test init states 40-49), LIBERO success at the end of the episode (horizon {report['horizon']}). "
-        f"knock = Slippage(delay {knock['delay'][0]}-{knock['delay'][1]}, duration {knock['duration']}): the book "
+        f"(test init states 40-49), the env's own success at the end of the episode (horizon {' / '.join(str(h) for h in dict.fromkeys(report['horizon'].values()))}). "
+        f"knock = Slippage(delay {knock['delay'][0]}-{knock['delay'][1]}, duration {knock['duration']}): the object "
         f"slips out right after the lift starts and the finger friction is back {knock['duration']} steps later.",
         "",
         f"Detector: {report['detector']}. Rollback: target {report['rollback']['target']}, cooldown "

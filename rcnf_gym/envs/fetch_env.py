@@ -234,9 +234,13 @@ class FetchPickPlaceEnv(gym.Env):
         return out
 
     def reach_action(self, obs: dict, target: np.ndarray, close: bool, max_speed: float = 1.0) -> np.ndarray:
-        delta = np.clip(
-            (np.asarray(target, np.float64) - eef_position(obs)) / POS_SCALE, -max_speed, max_speed
-        )
+        """Position deltas towards ``target``'s xyz; the hand cannot turn, so a pose's quaternion is ignored."""
+        target = np.asarray(target, np.float64)
+        if target.shape not in ((3,), (7,)):
+            raise ValueError(
+                f"target of shape {target.shape}; expected (3,) xyz or (7,) xyz + quaternion xyzw"
+            )
+        delta = np.clip((target[:3] - eef_position(obs)) / POS_SCALE, -max_speed, max_speed)
         return np.array([*delta, -1.0 if close else 1.0], dtype=np.float32)
 
     def camera_matrix(self) -> np.ndarray:
