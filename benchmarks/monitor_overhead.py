@@ -6,7 +6,9 @@
 The plain env and each monitored env are stepped with the same actions in alternating blocks, so
 machine noise hits them alike; the overhead is the ratio of seconds per step. The detector's own
 per-window latency (batch 1) is measured beside it. ``--score-every`` adds monitors that score only
-every k-th step (``RCNFMonitorWrapper(score_every=k)``). Writes
+every k-th step (``RCNFMonitorWrapper(score_every=k)``); ``--asynchronous`` adds monitors that score
+every step in a process of their own (``RCNFMonitorWrapper(asynchronous=True)``: one step behind,
+on another core). Writes
 benchmarks/results/monitor_overhead.{json,md} (``--env fetch``: monitor_overhead_fetch.{json,md}).
 """
 
@@ -38,6 +40,9 @@ def main() -> None:
     parser.add_argument(
         "--score-every", type=int, nargs="+", default=[1, 4], help="monitors scoring every k-th step"
     )
+    parser.add_argument(
+        "--asynchronous", action="store_true", help="also each detector scoring in a process of its own"
+    )
     args = parser.parse_args()
     import torch
 
@@ -62,6 +67,10 @@ def main() -> None:
             name = det_name if k == 1 else f"{det_name}, every {k} steps"
             detectors[name], every[name] = det, k
             envs[name] = RCNFMonitorWrapper(base, det, score_every=k)
+        if args.asynchronous:
+            name = f"{det_name}, asynchronous"
+            detectors[name], every[name] = det, 1
+            envs[name] = RCNFMonitorWrapper(base, det, asynchronous=True)
     shape = (args.steps, *base.action_space.shape)
     actions = np.random.default_rng(0).uniform(-0.3, 0.3, shape).astype(np.float32)
     per_step = time_blocks(
@@ -70,6 +79,9 @@ def main() -> None:
         args.block,
         before_block=lambda name, start: envs[name].reset(seed=start),
     )
+    for env in envs.values():  # stop the scoring processes
+        if getattr(env, "scoring", None) is not None:
+            env.scoring.close()
     rows = []
     for name, det in detectors.items():
         window = envs[name].window.arrays()
@@ -83,6 +95,7 @@ def main() -> None:
             {
                 "detector": name,
                 "score_every": every[name],
+                "asynchronous": envs[name].asynchronous,
                 "steps_per_s": 1 / per_step[name],
                 "plain_steps_per_s": 1 / per_step["no monitor"],
                 "overhead": per_step[name] / per_step["no monitor"] - 1,

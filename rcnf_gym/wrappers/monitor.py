@@ -17,6 +17,13 @@ score and verdict. Scoring is a large share of a monitored step on a CPU (an RC-
 a third to a half of a LIBERO step), so this trades detection delay (at most ``k - 1``
 steps) for speed.
 
+``asynchronous=True`` scores in a process of its own (:class:`~.scoring_process.ScoringProcess`)
+while the env computes the next step, so a step costs little more than the env's own step when
+a core is free. The price is one step of delay: a step's info holds the score and verdict of the
+window that ended one frame earlier. Reset and the last step of an episode (terminated or
+truncated) wait for their own window, so frame 0 and the final frame are scored as in the default
+mode.
+
 >>> import gymnasium as gym, rcnf_gym
 >>> env = RCNFMonitorWrapper(gym.make("Libero10-v0", task=5), rcnf_gym.detectors.load("runs/rcnf/model.pt"))  # doctest: +SKIP
 >>> obs, info = env.reset(seed=0)  # doctest: +SKIP
@@ -125,8 +132,11 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             FailDetect its band's level at each frame, so ``anomaly_threshold`` varies over time).
         score_every: score every k-th step only (1: every step); in between the last score and
             verdict are repeated.
+        asynchronous: score in a separate process while the env steps (one step of delay; see the
+            module docs). Not inside daemonic workers (``AsyncVectorEnv``, ``SubprocVecEnv``).
 
     >>> RCNFMonitorWrapper(env, detector, score_every=4)  # doctest: +SKIP
+    >>> RCNFMonitorWrapper(env, detector, asynchronous=True)  # doctest: +SKIP
     """
 
     def __init__(
@@ -136,10 +146,11 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         window: int | None = None,
         threshold: float | dict | None = None,
         score_every: int = 1,
+        asynchronous: bool = False,
     ) -> None:
         checked_score_every(score_every)
         gym.utils.RecordConstructorArgs.__init__(
-            self, window=window, threshold=threshold, score_every=score_every
+            self, window=window, threshold=threshold, score_every=score_every, asynchronous=asynchronous
         )
         gym.Wrapper.__init__(self, env)
         self.detector = detector
@@ -150,7 +161,10 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.threshold = float("nan")
         self.scores: list[float] = []
         self.t = 0
-        self._last: tuple[float, bool] = (float("nan"), False)
+        self.asynchronous = bool(asynchronous)
+        self.scoring = None  # the ScoringProcess, started at the first reset
+        self._pending: tuple[float, bool] = (float("nan"), False)  # threshold and fullness in flight
+        self._last: tuple[float, float, bool] = (float("nan"), float("nan"), False)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
@@ -160,30 +174,50 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.threshold = resolve_threshold(self.detector, task, self.threshold_setting)
         self.window.restart(obs)
         self.scores, self.t = [], 0
-        return obs, self._score(info)
+        if self.asynchronous and self.scoring is None:
+            from rcnf_gym.wrappers.scoring_process import ScoringProcess
+
+            self.scoring = ScoringProcess(self.detector)
+        return obs, self._score(info, wait=True)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.window.push(obs)
         self.t += 1
-        return obs, reward, terminated, truncated, self._score(info)
+        return obs, reward, terminated, truncated, self._score(info, wait=terminated or truncated)
 
-    def _score(self, info: dict) -> dict[str, Any]:
+    def close(self):
+        if self.scoring is not None:
+            self.scoring.close()
+            self.scoring = None
+        super().close()
+
+    def _score(self, info: dict, wait: bool) -> dict[str, Any]:
+        if self.scoring is not None and self.scoring.pending:  # scored while the env stepped
+            self._last = _verdict(float(self.scoring.result()[0]), *self._pending)
         if self.t % self.score_every == 0:
             points, state = self.window.arrays()
             batch = {"points": points[None], "robot_state": state[None], "task": [self.task]}
-            score = float(np.asarray(self.detector.score(batch), dtype=np.float64)[0])
-            self.threshold = float(
-                resolve_threshold(self.detector, self.task, self.threshold_setting, self.t)
-            )
-            self._last = (score, bool(self.window.full and score > self.threshold))
-        score, detected = self._last
+            threshold = float(resolve_threshold(self.detector, self.task, self.threshold_setting, self.t))
+            if self.scoring is None:
+                self._last = _verdict(float(self.detector.score(batch)[0]), threshold, self.window.full)
+            elif wait:
+                self._last = _verdict(float(self.scoring.score(batch)[0]), threshold, self.window.full)
+            else:
+                self.scoring.submit(batch)
+                self._pending = (threshold, self.window.full)
+        score, self.threshold, detected = self._last
         self.scores.append(score)
         info = dict(info)
         info["anomaly_score"] = score
         info["anomaly_threshold"] = self.threshold
         info["anomaly_detected"] = detected
         return info
+
+
+def _verdict(score: float, threshold: float, full: bool) -> tuple[float, float, bool]:
+    """What the monitor reports for one scored window: score, threshold, alarm (only once full)."""
+    return score, threshold, bool(full and score > threshold)
 
 
 class VectorRCNFMonitor(gym.vector.VectorWrapper):

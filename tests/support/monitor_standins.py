@@ -91,3 +91,20 @@ def timed_jump(jump_at: int = 3, max_episode_steps: int = 5, task: str = "TASK_A
     return gym.wrappers.TimeLimit(
         Jump(jump_at=jump_at, length=10**6, task=task), max_episode_steps=max_episode_steps
     )
+
+
+class FailingDetector:
+    """A detector whose every score raises (importable, so a scoring process can unpickle it)."""
+
+    window = 2
+
+    def score(self, batch):
+        raise ValueError("bad window")
+
+    def threshold(self, task):
+        return 1.0
+
+
+def async_monitored_jump() -> gym.Env:
+    """``Jump`` under an asynchronous monitor: a factory for a sub-env that must refuse it."""
+    return RCNFMonitorWrapper(Jump(), StepDetector(), asynchronous=True)
