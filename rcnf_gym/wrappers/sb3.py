@@ -42,7 +42,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from rcnf_gym.wrappers.monitor import FrameWindow, detector_window, resolve_threshold
+from rcnf_gym.wrappers.monitor import FrameWindow, checked_score_every, detector_window, resolve_threshold
 
 FRAME_KEYS = ("points", "robot_state")
 
@@ -63,14 +63,22 @@ class SB3RCNFMonitor(VecEnvWrapper):
         detector: any :class:`~rcnf_gym.detectors.Detector`.
         window: T (default: the detector's).
         threshold: a float for every task, a dict per task, or None for the calibrated ones.
+        score_every: score a sub-env at its frames 0, k, 2k, ... only (the sub-envs due in one
+            call) and repeat its last score and verdict in between, as the gymnasium monitors do.
 
     Attributes: ``reset_infos`` (SB3's reset infos with the three monitor keys), ``tasks`` (each
     sub-env's current task), ``last_scores`` (the scores of the last step, one per sub-env).
     """
 
     def __init__(
-        self, venv: VecEnv, detector: Any, window: int | None = None, threshold: float | dict | None = None
+        self,
+        venv: VecEnv,
+        detector: Any,
+        window: int | None = None,
+        threshold: float | dict | None = None,
+        score_every: int = 1,
     ) -> None:
+        self.score_every = checked_score_every(score_every)
         space = venv.observation_space
         if not isinstance(space, gym.spaces.Dict) or not set(FRAME_KEYS) <= set(space.spaces):
             raise ValueError(
@@ -88,6 +96,8 @@ class SB3RCNFMonitor(VecEnvWrapper):
         self.reset_infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         self.last_scores = np.full(self.num_envs, np.nan)
         self._thresholds: dict[str, float] = {}
+        self.t = np.zeros(self.num_envs, dtype=np.int64)  # each sub-env's frame index
+        self._last: list[tuple[float, bool]] = [(float("nan"), False)] * self.num_envs  # score, full
 
     def reset(self):
         obs = self.venv.reset()
@@ -96,9 +106,10 @@ class SB3RCNFMonitor(VecEnvWrapper):
             self.tasks[i] = self._task(infos[i], i)
             window.restart(_frame(obs, i))
         scores = self._score_batch([w.arrays() for w in self.windows], self.tasks)
+        self.t[:] = 0
+        self._last = [(float(score), w.full) for score, w in zip(scores, self.windows, strict=True)]
         self.reset_infos = [
-            self._annotate(info, score, self.tasks[i], self.windows[i].full)
-            for i, (info, score) in enumerate(zip(infos, scores, strict=True))
+            self._annotate(info, *self._last[i], self.tasks[i]) for i, info in enumerate(infos)
         ]
         self.last_scores = scores
         return obs
@@ -106,7 +117,7 @@ class SB3RCNFMonitor(VecEnvWrapper):
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         infos = [dict(info) for info in infos]
-        arrays, full, tasks = [], [], list(self.tasks)
+        tasks = list(self.tasks)
         ended = [i for i in range(self.num_envs) if dones[i]]
         for i, window in enumerate(self.windows):
             if dones[i]:
@@ -118,21 +129,30 @@ class SB3RCNFMonitor(VecEnvWrapper):
                 window.push(_frame(infos[i]["terminal_observation"]))
             else:
                 window.push(_frame(obs, i))
-            arrays.append(window.arrays())
-            full.append(window.full)
+            self.t[i] += 1
+        due = [i for i in range(self.num_envs) if self.t[i] % self.score_every == 0]
+        arrays = [self.windows[i].arrays() for i in due]
+        full = [self.windows[i].full for i in due]
         new_infos = {}
         for i in ended:  # the next episode's frame 0, scored in the same call
             new_infos[i] = self._venv_reset_info(i)
             self.tasks[i] = self._task(new_infos[i], i)
             self.windows[i].restart(_frame(obs, i))
+            self.t[i] = 0
             arrays.append(self.windows[i].arrays())
-        scores = self._score_batch(arrays, tasks + [self.tasks[i] for i in ended])
+        scores = (
+            self._score_batch(arrays, [tasks[i] for i in due] + [self.tasks[i] for i in ended])
+            if arrays
+            else []
+        )
+        for k, i in enumerate(due):
+            self._last[i] = (float(scores[k]), full[k])
         for i in range(self.num_envs):
-            infos[i] = self._annotate(infos[i], scores[i], tasks[i], full[i])
+            infos[i] = self._annotate(infos[i], *self._last[i], tasks[i])
+        self.last_scores = np.array([info["anomaly_score"] for info in infos])
         for k, i in enumerate(ended):
-            score = scores[self.num_envs + k]
-            self.reset_infos[i] = self._annotate(new_infos[i], score, self.tasks[i], self.windows[i].full)
-        self.last_scores = scores[: self.num_envs]
+            self._last[i] = (float(scores[len(due) + k]), self.windows[i].full)
+            self.reset_infos[i] = self._annotate(new_infos[i], *self._last[i], self.tasks[i])
         return obs, rewards, dones, infos
 
     # ------------------------------------------------------------------ helpers
@@ -171,7 +191,7 @@ class SB3RCNFMonitor(VecEnvWrapper):
             )
         return scores
 
-    def _annotate(self, info: dict, score: float, task: str, full: bool) -> dict[str, Any]:
+    def _annotate(self, info: dict, score: float, full: bool, task: str) -> dict[str, Any]:
         threshold = self._thresholds[task]
         info["anomaly_score"] = float(score)
         info["anomaly_threshold"] = threshold

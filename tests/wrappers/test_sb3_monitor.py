@@ -250,3 +250,32 @@ def test_importing_the_wrappers_stays_light():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.split("\n")[:2] == ["[]", "['stable_baselines3', 'torch']"], out.stdout + out.stderr
+
+
+def test_sb3_monitor_score_every_matches_the_gymnasium_monitor():
+    fns = [partial(timed_jump, **spec) for spec in SPECS]
+    detector = StepDetector()
+    monitor = SB3RCNFMonitor(DummyVecEnv(fns), detector, score_every=3)
+    actions = np.random.default_rng(1).uniform(-1, 1, (13, 2, 7)).astype(np.float32)
+    monitor.seed(10)
+    monitor.reset()
+    first = [dict(info) for info in monitor.reset_infos]
+    steps, resets = [], []
+    for step_actions in actions:
+        _, _, dones, infos = monitor.step(step_actions)
+        steps.append(infos)
+        resets.append([dict(monitor.reset_infos[i]) if dones[i] else None for i in range(2)])
+        np.testing.assert_array_equal(monitor.last_scores, [info["anomaly_score"] for info in infos])
+    monitor.close()
+    assert sum(len(c["task"]) for c in detector.calls) < 2 * (
+        len(actions) + 1
+    )  # not every sub-env every step
+    for i, spec in enumerate(SPECS):
+        ref_first, ref_steps, ref_resets = gym_rollout(
+            RCNFMonitorWrapper(timed_jump(**spec), StepDetector(), score_every=3), 10 + i, actions[:, i]
+        )
+        assert keys(first[i]) == keys(ref_first)
+        assert [keys(s[i]) for s in steps] == [keys(x) for x in ref_steps]
+        assert [keys(r[i]) for r in resets] == [keys(x) for x in ref_resets]
+    with pytest.raises(ValueError, match="score_every=0"):
+        SB3RCNFMonitor(DummyVecEnv(fns), detector, score_every=0)
