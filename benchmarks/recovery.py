@@ -111,9 +111,8 @@ def run_episode(env, expert, task: int, init: int, seed: int, horizon: int) -> d
     replan = False
     for _ in range(horizon):
         if info.get("recovery_active", False):
-            action = np.zeros(
-                env.action_space.shape, np.float32
-            )  # overridden by the homing; the policy waits
+            # overridden by the homing; the policy waits
+            action = np.zeros(env.action_space.shape, np.float32)
         else:
             action = expert(obs, info)
         obs, _, terminated, truncated, info = env.step(action)
@@ -328,9 +327,9 @@ def main() -> None:
 
 def result_stem(tasks: list[int]) -> str:
     """``recovery`` for the default book task, ``recovery_fetch`` for Fetch, else the task indices."""
-    from rcnf_gym.envs.tasks import FETCH_TASK_INDEX
+    from rcnf_gym.envs.tasks import BOOK_TASK_INDEX, FETCH_TASK_INDEX
 
-    if tasks == [5]:
+    if tasks == [BOOK_TASK_INDEX]:
         return "recovery"
     if tasks == [FETCH_TASK_INDEX]:
         return "recovery_fetch"

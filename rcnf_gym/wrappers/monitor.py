@@ -168,10 +168,7 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        task = info["task_name"]
-        if task != self.task:
-            self.task = task
-            self.threshold = resolve_threshold(self.detector, task, self.threshold_setting)
+        self.task = info["task_name"]  # its threshold is resolved with each scored window
         self.window.restart(obs)
         self.scores, self.t = [], 0
         if self.asynchronous and self.scoring is None:
@@ -194,15 +191,14 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _score(self, info: dict, wait: bool) -> dict[str, Any]:
         if self.scoring is not None and self.scoring.pending:  # scored while the env stepped
-            self._last = _verdict(float(self.scoring.result()[0]), *self._pending)
+            self._last = verdict(float(self.scoring.result()[0]), *self._pending)
         if self.t % self.score_every == 0:
-            points, state = self.window.arrays()
-            batch = {"points": points[None], "robot_state": state[None], "task": [self.task]}
+            batch = window_batch([self.window.arrays()], [self.task])
             threshold = float(resolve_threshold(self.detector, self.task, self.threshold_setting, self.t))
             if self.scoring is None:
-                self._last = _verdict(float(self.detector.score(batch)[0]), threshold, self.window.full)
+                self._last = verdict(float(self.detector.score(batch)[0]), threshold, self.window.full)
             elif wait:
-                self._last = _verdict(float(self.scoring.score(batch)[0]), threshold, self.window.full)
+                self._last = verdict(float(self.scoring.score(batch)[0]), threshold, self.window.full)
             else:
                 self.scoring.submit(batch)
                 self._pending = (threshold, self.window.full)
@@ -215,9 +211,22 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return info
 
 
-def _verdict(score: float, threshold: float, full: bool) -> tuple[float, float, bool]:
-    """What the monitor reports for one scored window: score, threshold, alarm (only once full)."""
+def verdict(score: float, threshold: float, full: bool) -> tuple[float, float, bool]:
+    """What a monitor reports for one scored window: score, threshold, alarm (only once full).
+
+    >>> verdict(2.0, 1.0, full=True), verdict(2.0, 1.0, full=False)
+    ((2.0, 1.0, True), (2.0, 1.0, False))
+    """
     return score, threshold, bool(full and score > threshold)
+
+
+def window_batch(arrays: list[tuple[np.ndarray, np.ndarray]], tasks: list[str]) -> dict[str, Any]:
+    """The detector batch of some windows (:meth:`FrameWindow.arrays` each) and their tasks."""
+    return {
+        "points": np.stack([a[0] for a in arrays]),
+        "robot_state": np.stack([a[1] for a in arrays]),
+        "task": list(tasks),
+    }
 
 
 class VectorRCNFMonitor(gym.vector.VectorWrapper):
@@ -274,19 +283,15 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
         tasks = [str(t) for t in infos["task_name"]]
         due = np.flatnonzero(self.t % self.score_every == 0)
         if due.size:
-            arrays = [self.windows[i].arrays() for i in due]
-            batch = {
-                "points": np.stack([a[0] for a in arrays]),
-                "robot_state": np.stack([a[1] for a in arrays]),
-                "task": [tasks[i] for i in due],
-            }
+            batch = window_batch([self.windows[i].arrays() for i in due], [tasks[i] for i in due])
             scores = np.asarray(self.detector.score(batch), dtype=np.float64)
             for i, score in zip(due, scores, strict=True):
                 threshold = float(
                     resolve_threshold(self.detector, tasks[i], self.threshold_setting, int(self.t[i]))
                 )
-                self.last_score[i], self.last_threshold[i] = score, threshold
-                self.last_detected[i] = self.windows[i].full and score > threshold
+                self.last_score[i], self.last_threshold[i], self.last_detected[i] = verdict(
+                    float(score), threshold, self.windows[i].full
+                )
         infos = dict(infos)
         mask = np.ones(self.num_envs, dtype=bool)
         infos["anomaly_score"], infos["_anomaly_score"] = self.last_score.copy(), mask

@@ -42,7 +42,14 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from rcnf_gym.wrappers.monitor import FrameWindow, checked_score_every, detector_window, resolve_threshold
+from rcnf_gym.wrappers.monitor import (
+    FrameWindow,
+    checked_score_every,
+    detector_window,
+    resolve_threshold,
+    verdict,
+    window_batch,
+)
 
 FRAME_KEYS = ("points", "robot_state")
 
@@ -179,12 +186,7 @@ class SB3RCNFMonitor(VecEnvWrapper):
         return task
 
     def _score_batch(self, arrays: Sequence[tuple[np.ndarray, np.ndarray]], tasks: list[str]) -> np.ndarray:
-        batch = {
-            "points": np.stack([a[0] for a in arrays]),
-            "robot_state": np.stack([a[1] for a in arrays]),
-            "task": tasks,
-        }
-        scores = np.asarray(self.detector.score(batch), dtype=np.float64).reshape(-1)
+        scores = np.asarray(self.detector.score(window_batch(arrays, tasks)), dtype=np.float64).reshape(-1)
         if scores.shape != (len(tasks),):
             raise ValueError(
                 f"detector returned {scores.shape[0]} scores for a batch of {len(tasks)} windows"
@@ -192,10 +194,10 @@ class SB3RCNFMonitor(VecEnvWrapper):
         return scores
 
     def _annotate(self, info: dict, score: float, full: bool, task: str) -> dict[str, Any]:
-        threshold = self._thresholds[task]
-        info["anomaly_score"] = float(score)
+        score, threshold, detected = verdict(float(score), self._thresholds[task], full)
+        info["anomaly_score"] = score
         info["anomaly_threshold"] = threshold
-        info["anomaly_detected"] = bool(full and score > threshold)
+        info["anomaly_detected"] = detected
         return info
 
 
