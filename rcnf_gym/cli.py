@@ -132,6 +132,19 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _combine(args: argparse.Namespace) -> int:
+    """Combine trained detectors (one per task, e.g. `train --tasks K`) into one per-task detector."""
+    from rcnf_gym.detectors import load
+    from rcnf_gym.detectors.per_task import PerTaskDetector
+    from rcnf_gym.eval.evaluate import checkpoint_path, detector_name
+
+    members = {detector_name(run): load(checkpoint_path(run)) for run in args.detectors}
+    det = PerTaskDetector(members)
+    out = det.save(checkpoint_path(args.out))
+    print(f"{len(det.tasks)} tasks from {len(members)} detectors -> {out}")
+    return 0
+
+
 def _demo(args: argparse.Namespace) -> int:
     """The whole pipeline, small: book-task demos, brief RC-NF training, three anomalies, the table."""
     from rcnf_gym.demo import run_demo
@@ -259,6 +272,10 @@ def build_parser() -> argparse.ArgumentParser:
     from rcnf_gym.detectors.baseline_cli import add_train_baseline_parser
 
     add_train_baseline_parser(sub)
+    p = sub.add_parser("combine", help=_combine.__doc__, description=_combine.__doc__)
+    p.add_argument("--detectors", nargs="+", required=True, help="run directories (with model.pt) or files")
+    p.add_argument("--out", type=Path, required=True, help="run directory (writes OUT/model.pt) or .pt file")
+    p.set_defaults(func=_combine)
     return parser
 
 

@@ -32,6 +32,7 @@ _REGISTRY: dict[str, str] = {"rcnf": "rcnf_gym.detectors.rcnf.detector:RCNFDetec
 _REGISTRY["faildetect"] = "rcnf_gym.detectors.faildetect.detector:FailDetectDetector"
 _REGISTRY["mahalanobis"] = "rcnf_gym.detectors.baselines:MahalanobisDetector"
 _REGISTRY["knn"] = "rcnf_gym.detectors.baselines:KNNDetector"
+_REGISTRY["per_task"] = "rcnf_gym.detectors.per_task:PerTaskDetector"
 
 
 class CheckpointError(ValueError):
