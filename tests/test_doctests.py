@@ -31,6 +31,7 @@ MODULES = [
     "rcnf_gym.data.windows",
     "rcnf_gym.detectors.base",
     "rcnf_gym.detectors.calibration",
+    "rcnf_gym.detectors.per_task",
     "rcnf_gym.detectors.rcnf.cli",
     "rcnf_gym.detectors.rcnf.config",
     "rcnf_gym.detectors.rcnf.detector",
