@@ -34,6 +34,8 @@ def split_levels(detector, demos: Path, stride: int) -> None:
     splits = dict(open_window_splits(demos, window=12, stride=stride, tasks=tasks))
     splits["test (reference demos)"] = HDF5WindowDataset(demos, 12, stride, splits=["test"], tasks=tasks)
     for name, dataset in splits.items():
+        if not len(dataset):  # e.g. no reference demonstrations on the test init states
+            continue
         s, _ = detector.score_dataset(dataset, 512)
         print(
             f"{name}: {len(s)} windows, mean {s.mean():.3f}, median {np.median(s):.3f}, p95 {np.percentile(s, 95):.3f}"
