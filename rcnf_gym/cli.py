@@ -138,7 +138,10 @@ def _combine(args: argparse.Namespace) -> int:
     from rcnf_gym.detectors.per_task import PerTaskDetector
     from rcnf_gym.eval.evaluate import checkpoint_path, detector_name
 
-    members = {detector_name(run): load(checkpoint_path(run)) for run in args.detectors}
+    members = {}
+    for run in args.detectors:
+        name = detector_name(run)  # its run directory; the whole path where two share one
+        members[str(checkpoint_path(run).parent) if name in members else name] = load(checkpoint_path(run))
     det = PerTaskDetector(members)
     out = det.save(checkpoint_path(args.out))
     print(f"{len(det.tasks)} tasks from {len(members)} detectors -> {out}")

@@ -90,7 +90,10 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
     """Table-1 metrics per anomaly type (and their average): frame AUC/AP and per-episode stats.
 
     Each anomaly type is scored on its anomalous episodes together with the normal episodes of the
-    same tasks.
+    same tasks (``auc``, ``ap``: all those frames pooled), and per task (``per_task``: each task's
+    anomalous episodes against its own normal ones; ``task_auc``, ``task_ap``: their mean). The
+    pooled figures also ask that scores mean the same on every task; the per-task ones do not, which
+    matters for detectors whose score scale differs between tasks (one model per task).
     """
     episodes = list(episodes)
     normals = [e for e in episodes if not e.anomaly]
@@ -104,6 +107,15 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
         row = frame_metrics(
             np.concatenate([e.scores for e in group]), np.concatenate([e.labels for e in group])
         )
+        row["per_task"] = {
+            task: frame_metrics(
+                np.concatenate([e.scores for e in group if e.task == task]),
+                np.concatenate([e.labels for e in group if e.task == task]),
+            )
+            for task in sorted(tasks)
+        }
+        row["task_auc"] = float(np.mean([m["auc"] for m in row["per_task"].values()]))
+        row["task_ap"] = float(np.mean([m["ap"] for m in row["per_task"].values()]))
         outcomes = [episode_outcome(e.alarms(warmup), e.t_anomaly) for e in abnormal]
         delays = [o["delay_steps"] for o in outcomes if o["detected"]]
         delays_ms = [
@@ -127,6 +139,7 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
         out[kind] = row
     if kinds:
         out["average"] = {
-            key: float(np.nanmean([out[k][key] for k in kinds])) for key in ("auc", "ap", "tpr", "tnr")
+            key: float(np.nanmean([out[k][key] for k in kinds]))
+            for key in ("auc", "ap", "task_auc", "task_ap", "tpr", "tnr")
         }
     return out

@@ -29,20 +29,54 @@ def _kinds(results: Mapping[str, Mapping[str, dict]]) -> list[str]:
     return kinds + ["average"]
 
 
-def auc_ap_table(results: Mapping[str, Mapping[str, dict]], title: str) -> str:
-    """Markdown: detectors x (AUC, AP) per anomaly type and the average."""
+def auc_ap_table(results: Mapping[str, Mapping[str, dict]], title: str, keys=("auc", "ap")) -> str:
+    """Markdown: detectors x (AUC, AP) per anomaly type and the average (``keys``: which two figures,
+    e.g. ``("task_auc", "task_ap")`` for the mean over tasks)."""
     kinds = _kinds(results)
+    auc, ap = keys
     head = "| detector | " + " | ".join(f"{ANOMALY_TITLES.get(k, k)} AUC | AP" for k in kinds) + " |"
     rule = "|---|" + "---|---|" * len(kinds)
     rows = [
         f"| {name} | "
         + " | ".join(
-            f"{summary[k]['auc']:.4f} | {summary[k]['ap']:.4f}" if k in summary else "- | -" for k in kinds
+            f"{summary[k][auc]:.4f} | {summary[k][ap]:.4f}" if k in summary else "- | -" for k in kinds
         )
         + " |"
         for name, summary in results.items()
     ]
     return f"**{title}**\n\n" + "\n".join([head, rule, *rows]) + "\n"
+
+
+def per_task_table(results: Mapping[str, Mapping[str, dict]]) -> str:
+    """Markdown: one row per detector and task, AUC / AP of each anomaly type on that task alone."""
+    kinds = [k for k in _kinds(results) if k != "average"]
+    head = "| detector | task | " + " | ".join(f"{ANOMALY_TITLES.get(k, k)} AUC | AP" for k in kinds) + " |"
+    rows = [head, "|---|---|" + "---|---|" * len(kinds)]
+    for name, summary in results.items():
+        tasks = sorted({t for k in kinds for t in summary.get(k, {}).get("per_task", {})}, key=_task_order)
+        for task in tasks:
+            cells = []
+            for k in kinds:
+                m = summary.get(k, {}).get("per_task", {}).get(task)
+                cells.append(f"{m['auc']:.3f} | {m['ap']:.3f}" if m else "- | -")
+            rows.append(f"| {name} | {_task_label(task)} | " + " | ".join(cells) + " |")
+    return "\n".join(rows) + "\n"
+
+
+def _task_order(task: str) -> tuple:
+    from rcnf_gym.envs.tasks import find_task
+
+    spec = find_task(task)
+    return (0, spec.index, task) if spec is not None else (1, 0, task)
+
+
+def _task_label(task: str) -> str:
+    """``5 (STUDY_SCENE1_pick_up_the_book...)``: the task's index and the start of its name."""
+    from rcnf_gym.envs.tasks import find_task
+
+    spec = find_task(task)
+    short = task if len(task) <= 40 else task[:37] + "..."
+    return f"{spec.index} ({short})" if spec is not None else short
 
 
 def episode_table(results: Mapping[str, Mapping[str, dict]]) -> str:
@@ -75,7 +109,17 @@ def write_report(
         parts.append(
             auc_ap_table({k: results[k] for k in ablations if k in results}, "Table 2: RC-NF ablations")
         )
+    parts.append(
+        auc_ap_table(
+            results,
+            "Table 1, per task: each task's AUC / AP on its own episodes, averaged over the tasks",
+            keys=("task_auc", "task_ap"),
+        )
+    )
     parts.append("**Per episode, at the calibrated threshold**\n\n" + episode_table(results))
+    parts.append(
+        "**Per task: frame-level ROC-AUC / AP of each task's episodes**\n\n" + per_task_table(results)
+    )
     md = out / "results.md"
     md.write_text("\n".join(parts))
     (out / "results.json").write_text(json.dumps(results, indent=2))

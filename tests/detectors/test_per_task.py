@@ -94,6 +94,19 @@ def test_checkpoint_round_trip_and_the_combine_command(members, windows, tmp_pat
     batch = mixed.get_batch(np.arange(len(mixed)))
     np.testing.assert_allclose(det.score(batch), PerTaskDetector(members).score(batch))
     assert det.window == 6
+    (tmp_path / "other" / "up").mkdir(parents=True)
+    members["up"].save(tmp_path / "other" / "up" / "model.pt")
+    with pytest.raises(ValueError, match="task 'task_up' is known to two members, 'up' and '.*other/up'"):
+        main(
+            [
+                "combine",
+                "--detectors",
+                str(tmp_path / "up"),
+                str(tmp_path / "other" / "up"),
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
 
 
 def test_rcnf_members(windows):

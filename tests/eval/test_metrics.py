@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from rcnf_gym.eval.metrics import EpisodeScores, alarm_onsets, episode_outcome, frame_metrics, summarize
-from rcnf_gym.eval.report import auc_ap_table, episode_table
+from rcnf_gym.eval.report import auc_ap_table, episode_table, per_task_table, write_report
 
 
 def test_frame_metrics_match_a_hand_checked_example():
@@ -56,3 +56,34 @@ def test_summarize_pairs_each_anomaly_with_the_normals_of_its_tasks():
     table = auc_ap_table({"det": summary}, "Table 1")
     assert "Gripper Slippage AUC" in table and "| det |" in table
     assert "Gripper Open" in episode_table({"det": summary})
+
+
+def test_per_task_figures_do_not_mix_score_scales():
+    # each task separates perfectly on its own, but task B's normal frames score above task A's
+    # abnormal ones: pooled, the tasks' scales collide; per task, both are perfect
+    eps = [
+        _episode("slippage", "A", [0.1, 0.1, 0.5, 0.5], t_anomaly=2),
+        _episode("slippage", "B", [5.0, 5.0, 9.0, 9.0], t_anomaly=2),
+        _episode("", "A", [0.1, 0.2, 0.1, 0.2]),
+        _episode("", "B", [5.0, 5.1, 5.0, 5.1]),
+    ]
+    s = summarize(eps, warmup=0)["slippage"]
+    assert s["per_task"]["A"]["auc"] == s["per_task"]["B"]["auc"] == 1.0
+    assert s["task_auc"] == s["task_ap"] == 1.0
+    a = [e for e in eps if e.task == "A"]
+    assert s["per_task"]["A"] == frame_metrics(
+        np.concatenate([e.scores for e in a]), np.concatenate([e.labels for e in a])
+    )
+    assert s["auc"] < 0.8  # B's normal 5.0 outranks A's abnormal 0.5
+    summary = summarize(eps, warmup=0)
+    assert summary["average"]["task_auc"] == 1.0
+    table = per_task_table({"det": summary})
+    assert "| det | A | 1.000 | 1.000 |" in table and "| det | B | 1.000 | 1.000 |" in table
+
+
+def test_report_has_the_per_task_tables(tmp_path):
+    summary = summarize(
+        [_episode("gripper_open", "B", [0.1, 0.8, 0.9], t_anomaly=1), _episode("", "B", [0.0, 0.1, 0.2])], 0
+    )
+    text = write_report({"det": summary}, tmp_path).read_text()
+    assert "averaged over the tasks" in text and "**Per task: frame-level" in text
