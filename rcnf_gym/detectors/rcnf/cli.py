@@ -57,6 +57,12 @@ def add_train_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--flow-steps", type=int, default=_DEFAULTS.flow_steps, help="K (default: 12)")
     p.add_argument("--no-calibrate", action="store_true", help="skip calibration on calib1/calib2")
+    p.add_argument(
+        "--per-task",
+        action="store_true",
+        help="one model per task (OUT/tasks/TASK), joined into one per-task detector in OUT/model.pt; "
+        "with --resume, tasks already trained are kept",
+    )
     add_calibration_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
@@ -153,9 +159,34 @@ def print_thresholds(det: Any) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
+    tasks = task_names(args.tasks)
+    if not args.per_task:
+        train_rcnf(args, _splits(args.data, args.window, args.stride, tasks), args.out)
+        print(f"wrote {args.out / 'model.pt'}")
+        return 0
+    from rcnf_gym.detectors import load
+    from rcnf_gym.detectors.per_task import PerTaskDetector
+
+    keys = tasks or list(_splits(args.data, args.window, args.stride)["train"].tasks)
+    members = {}
+    for i, key in enumerate(keys):
+        out = args.out / "tasks" / key
+        if args.resume and (out / "model.pt").is_file():
+            print(f"[task {i + 1}/{len(keys)}] {key}: trained already ({out / 'model.pt'})")
+            members[key] = load(out / "model.pt")
+            continue
+        print(f"[task {i + 1}/{len(keys)}] {key}")
+        members[key] = train_rcnf(args, _splits(args.data, args.window, args.stride, [key]), out)
+    det = PerTaskDetector(members)
+    det.save(args.out / "model.pt")
+    print(f"wrote {args.out / 'model.pt'}: {len(members)} per-task models")
+    return 0
+
+
+def train_rcnf(args: argparse.Namespace, splits: Mapping[str, Any], out: Path) -> Any:
+    """Train (and calibrate) one RC-NF on ``splits`` into ``out`` with the options of ``train``."""
     from rcnf_gym.detectors.rcnf.detector import RCNFDetector
 
-    splits = _splits(args.data, args.window, args.stride, task_names(args.tasks))
     train, val = splits["train"], splits.get("val")
     num_points = len(train[0]["points"][0])  # N is set by the data (the env's points per window)
     cfg = RCNFConfig.ablation(
@@ -166,13 +197,11 @@ def run_train(args: argparse.Namespace) -> int:
         flow_steps=args.flow_steps,
     )
     det = RCNFDetector(cfg, device=args.device)
-    print(
-        f"training RC-NF ({args.ablation}) on {len(train)} windows of {len(train.tasks)} tasks -> {args.out}"
-    )
+    print(f"training RC-NF ({args.ablation}) on {len(train)} windows of {len(train.tasks)} tasks -> {out}")
     det.fit(
         train,
         val,
-        out_dir=args.out,
+        out_dir=out,
         resume=args.resume,
         epochs=args.epochs,
         batch_size=args.batch_size,
@@ -185,19 +214,18 @@ def run_train(args: argparse.Namespace) -> int:
     if not args.no_calibrate:
         if all(len(splits.get(k, ())) for k in ("calib1", "calib2")):
             calibrate_from_args(det, splits, args)
-            det.save(args.out / "model.pt")
+            det.save(out / "model.pt")
             print_thresholds(det)
         else:
             print("not calibrated: the data has no calib1/calib2 windows (run `rcnf-gym calibrate` later)")
-    print(f"wrote {args.out / 'model.pt'}")
-    return 0
+    return det
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
     from rcnf_gym.detectors import load
 
     det = load(args.model)
-    window = getattr(getattr(det, "config", None), "window", _DEFAULTS.window)
+    window = getattr(det, "window", None) or getattr(getattr(det, "config", None), "window", _DEFAULTS.window)
     splits = _splits(args.data, window, args.stride, getattr(det, "tasks", None))
     empty = [k for k in ("calib1", "calib2") if not len(splits.get(k, ()))]
     if empty:

@@ -119,3 +119,49 @@ def test_train_and_calibrate_on_a_real_episode_file(parser, tmp_path, make_toy_e
     det = load(out / "model.pt")
     assert det.tasks == ["TASK_R", "TASK_U"] and det.resolve_task("move TASK_U") == "TASK_U"
     assert set(det.thresholds) == {"TASK_R", "TASK_U"}
+
+
+def test_train_per_task_then_resume_and_calibrate(parser, monkeypatch, make_toy_episodes, tmp_path, capsys):
+    from rcnf_gym.data.windows import ArrayWindowDataset
+    from rcnf_gym.detectors.per_task import PerTaskDetector
+
+    angles = {"task_right": 0.0, "task_up": np.pi / 2}
+    calls = []
+
+    def open_window_splits(path, window, stride, tasks=None):  # the toy tasks, filtered like the real one
+        calls.append(tasks)
+        keep = tasks or list(angles)
+        return {
+            split: ArrayWindowDataset.from_episodes(
+                [e for e in make_toy_episodes(angles, n, 16, 8, seed) if e["task"] in keep], window=window
+            )
+            for split, n, seed in (("train", 2, 0), ("val", 1, 1), ("calib1", 2, 2), ("calib2", 2, 3))
+        }
+
+    module = types.ModuleType("rcnf_gym.data.demos")
+    module.open_window_splits = open_window_splits
+    monkeypatch.setitem(sys.modules, "rcnf_gym.data.demos", module)
+    data, out = tmp_path / "demos.h5", tmp_path / "run"
+    data.write_bytes(b"")
+    argv = ["train", "--data", str(data), "--out", str(out), "--window", "6", "--epochs", "1", "--hidden", "8",
+            "--flow-steps", "1", "--batch-size", "32", "--no-progress", "--per-task", "--resume"]  # fmt: skip
+    args = parser.parse_args(argv)
+    assert args.func(args) == 0
+    assert calls == [None, ["task_right"], ["task_up"]]  # the file's tasks, then one task at a time
+    det = load(out / "model.pt")
+    assert isinstance(det, PerTaskDetector) and det.tasks == ["task_right", "task_up"]
+    for task in det.tasks:
+        member = load(out / "tasks" / task / "model.pt")
+        assert member.tasks == [task] and det.threshold(task) == member.thresholds[task]
+    assert "[task 2/2] task_up" in capsys.readouterr().out
+
+    (out / "tasks" / "task_up" / "model.pt").unlink()  # as if stopped during the second task
+    args = parser.parse_args(argv)
+    assert args.func(args) == 0
+    assert "task_right: trained already" in capsys.readouterr().out and calls[-1] == ["task_up"]
+
+    args = parser.parse_args(
+        ["calibrate", "--model", str(out / "model.pt"), "--data", str(data), "--alpha", "0.3"]
+    )
+    assert args.func(args) == 0
+    assert calls[-1] == ["task_right", "task_up"] and load(out / "model.pt").calibration["alpha"] == 0.3
