@@ -3,7 +3,9 @@
 # Every step is resumable (rerun the script after an interruption) and skips what is done.
 #
 #   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | calib | variants | train |
-#                                  ablations | baselines | eval
+#                                  ablations | baselines | eval | per_task (not in all: one RC-NF per
+#                                  task at PT_EPOCHS, in turn: ~2 h of one core at STRIDE=3; eval picks
+#                                  it up when it exists)
 #
 # What the README's tables were made with, on a shared 2-core CPU machine (times at load 3-4):
 # demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
@@ -23,6 +25,7 @@ ABL_STRIDE=${ABL_STRIDE:-8}
 ABL_EPOCHS=${ABL_EPOCHS:-6}
 FD_STRIDE=${FD_STRIDE:-4}
 FD_EPOCHS=${FD_EPOCHS:-10}
+PT_EPOCHS=${PT_EPOCHS:-64}   # per-task models: 64 epochs took RC-NF to 0.915 / 0.852 at demo scale
 DEVICE=${DEVICE:-cpu}
 lane=${1:-all}
 
@@ -60,8 +63,13 @@ if run baselines; then
     [[ -f runs/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
   done
 fi
+if [[ $lane == per_task ]]; then
+  rcnf-gym train --per-task --data "$DEMOS" --tasks all --out runs/rcnf_per_task --stride "$STRIDE" \
+      --epochs "$PT_EPOCHS" --device "$DEVICE" --resume --no-progress
+fi
 if run eval; then
+  extra=(); [[ -f runs/rcnf_per_task/model.pt ]] && extra=(runs/rcnf_per_task)
   rcnf-gym evaluate --benchmark "$BENCH" --out runs/eval \
-      --detectors runs/rcnf runs/faildetect runs/mahalanobis runs/knn \
+      --detectors runs/rcnf "${extra[@]}" runs/faildetect runs/mahalanobis runs/knn \
       runs/rcnf_no_task_embedding runs/rcnf_no_robot_state runs/rcnf_no_positional_branch runs/rcnf_no_shape_branch
 fi
