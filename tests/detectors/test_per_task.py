@@ -145,3 +145,29 @@ def test_bad_members_are_refused(members, windows):
         PerTaskDetector({"b": Banded(k=3).fit(windows(0, ["task_up"]))})
     with pytest.raises(NotImplementedError, match="rcnf-gym train --tasks"):
         PerTaskDetector(members).fit(windows(0))
+
+
+def test_a_vector_monitor_sends_each_sub_env_to_its_tasks_member():
+    import gymnasium as gym
+    from monitor_standins import Jump
+
+    from rcnf_gym.wrappers import RCNFMonitorWrapper, VectorRCNFMonitor
+
+    rng = np.random.default_rng(0)
+    members = {}
+    for task in ("TASK_A", "TASK_B"):
+        data = ArrayWindowDataset(rng.normal(size=(30, 4, 4, 2)), rng.normal(size=(30, 4, 16)), [task] * 30)
+        members[task] = KNNDetector(k=3).fit(data)
+        members[task].thresholds = {task: 1.0 if task == "TASK_A" else 2.0}
+    det = PerTaskDetector(members)
+    vec = VectorRCNFMonitor(
+        gym.vector.SyncVectorEnv([lambda: Jump(task="TASK_A"), lambda: Jump(task="TASK_B")]), det
+    )
+    alone = [RCNFMonitorWrapper(Jump(task=t), members[t]) for t in ("TASK_A", "TASK_B")]
+    _, info = vec.reset(seed=0)
+    solo = [env.reset(seed=0)[1] for env in alone]
+    for _ in range(8):
+        np.testing.assert_allclose(info["anomaly_score"], [i["anomaly_score"] for i in solo])
+        np.testing.assert_array_equal(info["anomaly_threshold"], [1.0, 2.0])
+        _, _, _, _, info = vec.step(np.zeros((2, 7), np.float32))
+        solo = [env.step(np.zeros(7, np.float32))[4] for env in alone]
