@@ -1,7 +1,7 @@
 """``PerTaskDetector``: one trained detector per task behind the one :class:`Detector` interface.
 
 RC-NF conditions a single flow on the task embedding; a per-task detector is the other end of that
-choice: each task gets its own model (trained with ``rcnf-gym train --tasks K``), and windows are
+choice: each task gets its own model (``rcnf-gym train --per-task``, or ``--tasks K`` each), and windows are
 routed to their task's member. It is how one checks whether one shared model costs detection (the
 README's per-task experiment), and how a user deploys specialists under a monitor that expects one
 detector. Members bring their calibrated thresholds; members of any kind can be mixed, but all must
@@ -110,10 +110,12 @@ class PerTaskDetector(Detector):
         raise KeyError(f"unknown task {task!r}; this detector knows the tasks {self.tasks}")
 
     def fit(self, train: WindowDataset, val: WindowDataset | None = None, **kw: Any) -> PerTaskDetector:
-        """Members are trained on their own (``rcnf-gym train --tasks K``) and combined afterwards."""
+        """Members are trained on their own and combined afterwards (``rcnf-gym train --per-task``
+        does both for RC-NF)."""
         raise NotImplementedError(
-            "PerTaskDetector combines detectors that are already trained: train one per task "
-            "(e.g. `rcnf-gym train --tasks 5`), then PerTaskDetector({task: detector, ...}) or `rcnf-gym combine`"
+            "PerTaskDetector combines detectors that are already trained: `rcnf-gym train --per-task`, "
+            "or train one per task (e.g. `rcnf-gym train --tasks 5`) and join them with "
+            "PerTaskDetector({name: detector, ...}) or `rcnf-gym combine`"
         )
 
     def score(self, batch: Mapping[str, Any]) -> np.ndarray:
