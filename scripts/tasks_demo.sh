@@ -42,3 +42,4 @@ for k in mahalanobis knn; do
 done
 rcnf-gym evaluate --benchmark "$OUT/benchmark.h5" --out "$OUT/eval" --detectors "$OUT/rcnf_shared" \
     "$OUT/rcnf_per_task" "$OUT/rcnf_shared3_long" "$OUT/rcnf_per_task_long" "$OUT/mahalanobis" "$OUT/knn"
+python scripts/plot_per_task.py --results "$OUT/eval/results.json" --out "$OUT/eval/per_task_auc.png"
