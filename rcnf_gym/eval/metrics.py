@@ -107,15 +107,15 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
         row = frame_metrics(
             np.concatenate([e.scores for e in group]), np.concatenate([e.labels for e in group])
         )
-        row["per_task"] = {
-            task: frame_metrics(
-                np.concatenate([e.scores for e in group if e.task == task]),
-                np.concatenate([e.labels for e in group if e.task == task]),
-            )
-            for task in sorted(tasks)
-        }
-        row["task_auc"] = float(np.mean([m["auc"] for m in row["per_task"].values()]))
-        row["task_ap"] = float(np.mean([m["ap"] for m in row["per_task"].values()]))
+        row["per_task"] = {}
+        for task in sorted(tasks):
+            labels = np.concatenate([e.labels for e in group if e.task == task])
+            if 0 < labels.sum() < len(labels):  # a task whose frames are all abnormal has no AUC
+                scores = np.concatenate([e.scores for e in group if e.task == task])
+                row["per_task"][task] = frame_metrics(scores, labels)
+        per_task = list(row["per_task"].values())
+        row["task_auc"] = float(np.mean([m["auc"] for m in per_task])) if per_task else float("nan")
+        row["task_ap"] = float(np.mean([m["ap"] for m in per_task])) if per_task else float("nan")
         outcomes = [episode_outcome(e.alarms(warmup), e.t_anomaly) for e in abnormal]
         delays = [o["delay_steps"] for o in outcomes if o["detected"]]
         delays_ms = [

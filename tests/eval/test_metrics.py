@@ -77,6 +77,10 @@ def test_per_task_figures_do_not_mix_score_scales():
     assert s["auc"] < 0.8  # B's normal 5.0 outranks A's abnormal 0.5
     summary = summarize(eps, warmup=0)
     assert summary["average"]["task_auc"] == 1.0
+    opened = [_episode("gripper_open", "A", [0.1, 0.1, 0.9, 0.9], t_anomaly=2), eps[2]]
+    only_abnormal = summarize([*opened, _episode("gripper_open", "C", [0.9, 0.9], t_anomaly=0)], warmup=0)
+    assert "C" not in only_abnormal["gripper_open"]["per_task"]  # no normal frame of C: no AUC of its own
+    assert only_abnormal["gripper_open"]["task_auc"] == 1.0  # A's
     table = per_task_table({"det": summary})
     assert "| det | A | 1.000 | 1.000 |" in table and "| det | B | 1.000 | 1.000 |" in table
 
