@@ -28,25 +28,19 @@ from typing import Any
 
 import numpy as np
 
-from rcnf_gym.data.windows import WindowDataset, check_batch
+from rcnf_gym.data.windows import WindowDataset, _is_torch, check_batch
 from rcnf_gym.detectors.base import CheckpointError, Detector, _resolve, checked_checkpoint
 
 
 def _take(value: Any, idx: np.ndarray) -> Any:
     """Rows ``idx`` of a batch entry: an array or tensor (indexed) or a sequence (a list)."""
     if hasattr(value, "shape"):
-        if type(value).__module__.split(".")[0] == "torch":
+        if _is_torch(value):
             import torch
 
             return value[torch.as_tensor(idx, dtype=torch.long, device=value.device)]
         return value[idx]
     return [value[i] for i in idx]
-
-
-def _member_window(detector: Detector) -> int:
-    from rcnf_gym.wrappers.monitor import detector_window
-
-    return detector_window(detector)
 
 
 class PerTaskDetector(Detector):
@@ -55,6 +49,8 @@ class PerTaskDetector(Detector):
     kind = "per_task"
 
     def __init__(self, members: Mapping[str, Detector]) -> None:
+        from rcnf_gym.wrappers.monitor import detector_window  # (imports gymnasium: only when built)
+
         super().__init__()
         if not members:
             raise ValueError("PerTaskDetector needs at least one member detector")
@@ -70,7 +66,7 @@ class PerTaskDetector(Detector):
                     "combines detectors with one static threshold per task (RC-NF, Mahalanobis, kNN)"
                 )
             self.members[str(name)] = member
-            windows[str(name)] = _member_window(member)
+            windows[str(name)] = detector_window(member)
             for task in member.tasks:  # type: ignore[attr-defined]
                 if task in self._owner:
                     raise ValueError(
