@@ -9,7 +9,13 @@ Prints, after `rcnf-gym evaluate` has scored the benchmark (it reads the per-fra
 - per task, the frame-level ROC-AUC of each anomaly type against that task's normal episodes, the
   normal episodes' score level and the task's calibrated threshold;
 - the normal benchmark episodes whose score goes above 0, with the frame, the expert's phase there,
-  and whether some of its object points were clipped at the image border.
+  and whether some of its object points were clipped at the image border;
+- per task and expert phase, the ROC-AUC of that phase's frames against all of the task's normal
+  frames: for the normal episodes' own phases (above 0.5: the hard negatives) and for each
+  anomaly's labelled frames (which phases give the anomaly away, which do not).
+
+Any trained detector can be diagnosed (`--model runs/mahalanobis`); the split levels and the spikes
+above 0 are in RC-NF's units (NLL per number).
 """
 
 from __future__ import annotations
@@ -78,6 +84,27 @@ def per_task(detector, scores: dict, benchmark: Path) -> None:
         print("  " + spike)
 
 
+def phase_levels(scores: dict, benchmark: Path, warmup: int = 12) -> None:
+    normal: dict[int, list] = {}
+    frames: dict[tuple[int, str], list] = {}  # (task, "normal" or anomaly) -> [(phase, score)]
+    for name, e in iter_episodes(benchmark, keys=["phase"]):
+        attrs, s, phase = e["attrs"], scores[name], np.asarray(e["phase"]).astype(str)
+        task, kind = attrs["task_index"], attrs.get("anomaly_type", "")
+        keep = np.arange(len(s)) >= (attrs["t_anomaly"] if kind else warmup)
+        if not kind:
+            normal.setdefault(task, []).append(s[keep])
+        frames.setdefault((task, kind or "normal"), []).append((phase[keep], s[keep]))
+    print(
+        "AUC of each expert phase's frames against the task's normal frames (anomalies: from t_anomaly on):"
+    )
+    for (task, kind), eps in sorted(frames.items()):
+        level = np.sort(np.concatenate(normal[task]))
+        phase = np.concatenate([p for p, _ in eps])
+        below = np.searchsorted(level, np.concatenate([s for _, s in eps])) / len(level)
+        cells = [f"{p} {below[phase == p].mean():.2f} ({(phase == p).sum()})" for p in dict.fromkeys(phase)]
+        print(f"  task {task} {kind}: " + ", ".join(cells))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -102,6 +129,7 @@ def main() -> None:
         scores = {k: data[k] for k in data.files}
     split_levels(detector, args.demos, args.stride)
     per_task(detector, scores, args.benchmark)
+    phase_levels(scores, args.benchmark)
 
 
 if __name__ == "__main__":
