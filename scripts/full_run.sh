@@ -4,13 +4,14 @@
 #
 #   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | calib | variants | train |
 #                                  ablations | baselines | eval | per_task (not in all: one RC-NF per
-#                                  task at PT_EPOCHS, in turn: ~2 h of one core at STRIDE=3; eval picks
-#                                  it up when it exists)
+#                                  task at PT_EPOCHS, two lanes of five tasks; eval picks it up when it
+#                                  exists)
 #
 # What the README's tables were made with, on a shared 2-core CPU machine (times at load 3-4):
 # demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
 # baselines ~15 min, evaluation ~20 min; `benchmark`/`calib`/`baselines` and `train`/`ablations` can
-# run as two parallel lanes. Training runs on one torch thread (OMP_NUM_THREADS=1): on a shared 2-core
+# run as two parallel lanes. Session 6, at a load of about 2: demos 18 min, benchmark 18, calib 5,
+# per_task 64 (two lanes), evaluating it with Mahalanobis and kNN 3 (--workers 2). Training runs on one torch thread (OMP_NUM_THREADS=1): on a shared 2-core
 # machine two threads were measured up to 20x slower. With a GPU, pass DEVICE=cuda and the paper's
 # schedule (STRIDE=1 EPOCHS=100).
 set -euo pipefail
@@ -63,9 +64,15 @@ if run baselines; then
     [[ -f runs/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
   done
 fi
-if [[ $lane == per_task ]]; then
-  rcnf-gym train --per-task --data "$DEMOS" --tasks all --out runs/rcnf_per_task --stride "$STRIDE" \
-      --epochs "$PT_EPOCHS" --device "$DEVICE" --resume --no-progress
+if [[ $lane == per_task ]]; then  # two lanes of five tasks (one core each), then one checkpoint
+  per_task() {
+    rcnf-gym train --per-task --data "$DEMOS" --tasks "$1" --out runs/rcnf_per_task --stride "$STRIDE" \
+        --epochs "$PT_EPOCHS" --device "$DEVICE" --resume --no-progress
+  }
+  per_task 0,2,4,6,8 > runs/rcnf_per_task_lane1.log 2>&1 & first=$!
+  per_task 1,3,5,7,9
+  wait "$first"
+  per_task all  # every task is trained by now: this joins them into runs/rcnf_per_task/model.pt
 fi
 if run eval; then
   extra=(); [[ -f runs/rcnf_per_task/model.pt ]] && extra=(runs/rcnf_per_task)
