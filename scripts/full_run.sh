@@ -27,6 +27,7 @@ ABL_EPOCHS=${ABL_EPOCHS:-6}
 FD_STRIDE=${FD_STRIDE:-4}
 FD_EPOCHS=${FD_EPOCHS:-10}
 PT_EPOCHS=${PT_EPOCHS:-64}   # per-task models: 64 epochs took RC-NF to 0.915 / 0.852 at demo scale
+PT_HIDDEN=${PT_HIDDEN:-32}   # per-task RCPQNet width (64 helped tasks 0 and 4; see the README)
 DEVICE=${DEVICE:-cpu}
 lane=${1:-all}
 
@@ -67,7 +68,7 @@ fi
 if [[ $lane == per_task ]]; then  # two lanes of five tasks (one core each), then one checkpoint
   per_task() {
     rcnf-gym train --per-task --data "$DEMOS" --tasks "$1" --out runs/rcnf_per_task --stride "$STRIDE" \
-        --epochs "$PT_EPOCHS" --device "$DEVICE" --resume --no-progress
+        --epochs "$PT_EPOCHS" --hidden "$PT_HIDDEN" --device "$DEVICE" --resume --no-progress
   }
   per_task 0,2,4,6,8 > runs/rcnf_per_task_lane1.log 2>&1 & first=$!
   per_task 1,3,5,7,9
