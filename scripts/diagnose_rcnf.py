@@ -10,9 +10,10 @@ Prints, after `rcnf-gym evaluate` has scored the benchmark (it reads the per-fra
   normal episodes' score level and the task's calibrated threshold;
 - the normal benchmark episodes whose score goes above 0, with the frame, the expert's phase there,
   and whether some of its object points were clipped at the image border;
-- per task and expert phase, the ROC-AUC of that phase's frames against all of the task's normal
-  frames: for the normal episodes' own phases (above 0.5: the hard negatives) and for each
-  anomaly's labelled frames (which phases give the anomaly away, which do not).
+- per task and expert phase (and averaged over the tasks), the ROC-AUC of that phase's frames
+  against all of the task's normal frames: for the normal episodes' own phases (above 0.5: the hard
+  negatives) and for each anomaly's labelled frames (which phases give the anomaly away);
+- each anomaly's pooled AUC / AP with and without its grasp and lift frames.
 
 Any trained detector can be diagnosed (`--model runs/mahalanobis`); the split levels and the spikes
 above 0 are in RC-NF's units (NLL per number).
@@ -24,7 +25,7 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from sklearn.metrics import roc_auc_score
+from sklearn.metrics import average_precision_score, roc_auc_score
 
 from rcnf_gym.data.demos import HDF5WindowDataset, open_window_splits
 from rcnf_gym.data.episodes import iter_episodes
@@ -84,7 +85,12 @@ def per_task(detector, scores: dict, benchmark: Path) -> None:
         print("  " + spike)
 
 
-def phase_levels(scores: dict, benchmark: Path, warmup: int = 12) -> None:
+def _auc_against(level: np.ndarray, scores: np.ndarray) -> float:
+    """ROC-AUC of ``scores`` (abnormal) against ``level`` (normal)."""
+    return roc_auc_score(np.r_[np.zeros(len(level)), np.ones(len(scores))], np.r_[level, scores])
+
+
+def phase_levels(scores: dict, benchmark: Path, warmup: int = 12, hidden=("grasp", "lift")) -> None:
     normal: dict[int, list] = {}
     frames: dict[tuple[int, str], list] = {}  # (task, "normal" or anomaly) -> [(phase, score)]
     for name, e in iter_episodes(benchmark, keys=["phase"]):
@@ -97,12 +103,36 @@ def phase_levels(scores: dict, benchmark: Path, warmup: int = 12) -> None:
     print(
         "AUC of each expert phase's frames against the task's normal frames (anomalies: from t_anomaly on):"
     )
+    by_phase: dict[tuple[str, str], list] = {}  # (kind, phase) -> the tasks' AUCs
     for (task, kind), eps in sorted(frames.items()):
-        level = np.sort(np.concatenate(normal[task]))
-        phase = np.concatenate([p for p, _ in eps])
-        below = np.searchsorted(level, np.concatenate([s for _, s in eps])) / len(level)
-        cells = [f"{p} {below[phase == p].mean():.2f} ({(phase == p).sum()})" for p in dict.fromkeys(phase)]
+        level = np.concatenate(normal[task])
+        phase, s = np.concatenate([p for p, _ in eps]), np.concatenate([s for _, s in eps])
+        cells = []
+        for p in dict.fromkeys(phase):
+            auc = _auc_against(level, s[phase == p])
+            by_phase.setdefault((kind, p), []).append(auc)
+            cells.append(f"{p} {auc:.2f} ({(phase == p).sum()})")
         print(f"  task {task} {kind}: " + ", ".join(cells))
+    for kind in dict.fromkeys(k for k, _ in by_phase):
+        cells = [f"{p} {np.mean(a):.2f}" for (k, p), a in by_phase.items() if k == kind]
+        print(f"  mean over tasks, {kind}: " + ", ".join(cells))
+    print(
+        f"pooled over its tasks, each anomaly's frames from t_anomaly on against those tasks' normal frames from {warmup} on:"
+    )
+    for kind in sorted({k for _, k in frames if k != "normal"}):
+        tasks = [t for t, k in frames if k == kind]
+        level = np.concatenate([s for t in tasks for s in normal[t]])
+        eps = [ep for t in tasks for ep in frames[(t, kind)]]
+        phase, s = np.concatenate([p for p, _ in eps]), np.concatenate([s for _, s in eps])
+        shown = ~np.isin(phase, hidden)
+        cells = []
+        for label, pick in (("all frames", slice(None)), (f"without {'+'.join(hidden)}", shown)):
+            y = np.r_[np.zeros(len(level)), np.ones(len(s[pick]))]
+            both = np.r_[level, s[pick]]
+            cells.append(
+                f"{label}: AUC {roc_auc_score(y, both):.3f} AP {average_precision_score(y, both):.3f}"
+            )
+        print(f"  {kind} ({1 - shown.mean():.0%} of its frames in {'+'.join(hidden)}): " + "; ".join(cells))
 
 
 def main() -> None:

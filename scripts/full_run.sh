@@ -11,8 +11,9 @@
 # demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
 # baselines ~15 min, evaluation ~20 min; `benchmark`/`calib`/`baselines` and `train`/`ablations` can
 # run as two parallel lanes. Session 6, at a load of about 2: demos 18 min, benchmark 18, calib 5,
-# per_task 64 (two lanes), evaluating it with Mahalanobis and kNN 3 (--workers 2). Training runs on one torch thread (OMP_NUM_THREADS=1): on a shared 2-core
-# machine two threads were measured up to 20x slower. With a GPU, pass DEVICE=cuda and the paper's
+# per_task 64 (two lanes), evaluating it with Mahalanobis and kNN 3 (--workers 2). Training runs on
+# one torch thread (OMP_NUM_THREADS=1): on a shared 2-core machine two threads were measured up to
+# 20x slower. With a GPU, pass DEVICE=cuda and the paper's
 # schedule (STRIDE=1 EPOCHS=100).
 set -euo pipefail
 cd "$(dirname "$0")/.."
