@@ -46,19 +46,38 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _check_benchmark_split(out: str, split: str) -> None:
+    """Refuse to add one split's episodes to a benchmark file of the other split."""
+    from pathlib import Path
+
+    if not Path(out).is_file():
+        return
+    import h5py
+
+    with h5py.File(out, "r") as f:
+        existing = str(f.attrs.get("benchmark_split", "test"))  # files before the option are test
+    if existing != split:
+        raise SystemExit(
+            f"{out!r} holds the {existing!r} split's episodes, not --split {split!r}'s; "
+            f"pass another --out (e.g. data/libero_anomaly10_{split}.h5)"
+        )
+
+
 def _build_benchmark(args: argparse.Namespace) -> int:
-    """Roll the experts under each anomaly on held-out init states: the LIBERO-Anomaly-10 file."""
+    """Roll the experts under each anomaly on held-out init states: the LIBERO-Anomaly-10 file
+    (--split val: the same anomalies on the validation init states, for tuning)."""
     from rcnf_gym.data.benchmark import benchmark_jobs
     from rcnf_gym.data.collect import collect, parse_tasks
 
-    jobs = benchmark_jobs(parse_tasks(args.tasks), args.episodes)
+    _check_benchmark_split(args.out, args.split)
+    jobs = benchmark_jobs(parse_tasks(args.tasks), args.episodes, split=args.split)
     env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
     report = collect(
         jobs,
         args.out,
         workers=args.workers,
         env_kwargs=env_kwargs,
-        file_attrs={"benchmark": "LIBERO-Anomaly-10"},
+        file_attrs={"benchmark": "LIBERO-Anomaly-10", "benchmark_split": args.split},
     )
     _print_collect_report(report, args.out)
     return 0
@@ -118,6 +137,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                 args.out,
                 tasks=parse_tasks(args.tasks),
                 episodes=args.episodes,
+                split=args.split,
                 num_envs=args.num_envs,
                 max_steps=args.max_steps,
                 env_kwargs=env_kwargs,
@@ -197,6 +217,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build-benchmark", help=_build_benchmark.__doc__)
     p.add_argument("--tasks", default="all")
     p.add_argument("--episodes", type=int, default=10, help="episodes per task and anomaly (and compartment)")
+    p.add_argument(
+        "--split",
+        choices=("test", "val"),
+        default="test",
+        help="test: init states 40-49 (the benchmark); val: 30-33, for tuning (write it to its own --out)",
+    )
     p.add_argument("--out", default="data/libero_anomaly10.h5")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
@@ -241,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--num-envs", type=int, default=2, help="sub-envs per task (AsyncVectorEnv, spawned)")
     live.add_argument("--tasks", default="all", help="as build-benchmark: 'all' or indices/names")
     live.add_argument("--episodes", type=int, default=10, help="as build-benchmark: per task and anomaly")
+    live.add_argument("--split", choices=("test", "val"), default="test", help="as build-benchmark")
     live.add_argument("--max-steps", type=int, default=520, help="actions per episode at most")
     live.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
     live.add_argument("--num-points", type=int, default=64)

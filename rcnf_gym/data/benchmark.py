@@ -2,7 +2,7 @@
 
 Gripper Open and Slippage run on all ten tasks, Spatial Misalignment on the book task towards each
 of the three wrong compartments (and Misplace on the Fetch task), all on the ``test`` init states (40-49) with seeds from the
-benchmark's own range; each task also gets as many normal (successful) episodes as it has
+benchmark's own range (``split="val"``: the same on the validation init states 30-33); each task also gets as many normal (successful) episodes as it has
 anomalous ones. Episodes whose anomaly never triggered are reported and left out.
 
 >>> jobs = benchmark_jobs([5], episodes=2)
@@ -36,18 +36,36 @@ def task_anomalies(task: int) -> list[tuple[str, tuple]]:
     return variants
 
 
+BENCHMARK_SPLITS = ("test", "val")
+
+
 def benchmark_jobs(tasks: Iterable[int], episodes: int = 10, split: str = "test") -> list[EpisodeJob]:
-    """``episodes`` rollouts per (task, anomaly [, compartment]) and as many normal ones per task."""
+    """``episodes`` rollouts per (task, anomaly [, compartment]) and as many normal ones per task.
+
+    ``split="test"`` is LIBERO-Anomaly-10 itself (init states 40-49). ``split="val"`` makes the same
+    anomalies on the validation init states (30-33), with seeds of their own, for choosing
+    hyper-parameters without looking at the test episodes:
+
+    >>> sorted({j.init_state_id for j in benchmark_jobs([5], 2, split="val")})
+    [30, 31, 32, 33]
+    >>> benchmark_jobs([5], 1, split="val")[0].seed != benchmark_jobs([5], 1)[0].seed
+    True
+    """
     if episodes < 1:
         raise ValueError(f"episodes={episodes}; expected at least 1 per task and anomaly")
+    if split not in BENCHMARK_SPLITS:
+        raise ValueError(
+            f"split={split!r}; expected one of {list(BENCHMARK_SPLITS)} (the other init states train and calibrate)"
+        )
     pool = SPLITS[split]
+    seed_base = SEED_BASE["benchmark" if split == "test" else f"benchmark_{split}"]
     jobs: list[EpisodeJob] = []
     for task in tasks:
         variants = task_anomalies(task)
         counter = 0
         for anomaly, kwargs in variants + [("", ())] * len(variants):
             for _ in range(episodes):
-                seed = SEED_BASE["benchmark"] + task * 10_000 + counter
+                seed = seed_base + task * 10_000 + counter
                 jobs.append(EpisodeJob(task, pool[counter % len(pool)], seed, anomaly, kwargs))
                 counter += 1
     return jobs

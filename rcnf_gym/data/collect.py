@@ -42,7 +42,7 @@ SPLITS: dict[str, list[int]] = {
     "test": list(range(40, 50)),
 }
 DEMO_SPLITS = ("train", "val", "calib1", "calib2")
-SEED_BASE = {"demo": 0, "benchmark": 5_000_000}
+SEED_BASE = {"demo": 0, "benchmark": 5_000_000, "benchmark_val": 6_000_000}
 MAX_STEPS = 520
 IDLE_STEPS = 10  # steps after the expert is done, before success is read
 

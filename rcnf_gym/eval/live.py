@@ -415,6 +415,7 @@ def evaluate_live(
     out_dir: str | Path,
     tasks: Sequence[int] = (5,),
     episodes: int = 10,
+    split: str = "test",
     jobs: Sequence[EpisodeJob] | None = None,
     num_envs: int = 2,
     policy_factory: PolicyFactory | None = None,
@@ -429,7 +430,7 @@ def evaluate_live(
     """The offline evaluation's tables, JSON and plots, from live rollouts of the benchmark's jobs.
 
     ``detectors``: checkpoint paths / run directories (as ``evaluate``), or name -> detector.
-    ``jobs`` (default: ``benchmark_jobs(tasks, episodes)``, the ``build-benchmark`` job list) and
+    ``jobs`` (default: ``benchmark_jobs(tasks, episodes, split)``, the ``build-benchmark`` job list) and
     the rest as :func:`run_live`. Also writes ``live_episodes.json``: every episode's job, sub-env,
     length, ``t_anomaly``, parameters and whether it was kept (and why not). Returns the results.
     """
@@ -443,7 +444,7 @@ def evaluate_live(
     if jobs is None:
         from rcnf_gym.data.benchmark import benchmark_jobs
 
-        jobs = benchmark_jobs(tasks, episodes)
+        jobs = benchmark_jobs(tasks, episodes, split=split)
     scored, records = run_live(
         detectors,
         jobs,

@@ -98,6 +98,47 @@ def test_benchmark_jobs_run_under_their_anomaly_and_record_labels(tmp_path):
     assert "anomaly_label" not in normal and normal["attrs"]["success"]
 
 
+def test_validation_benchmark_jobs_share_no_init_state_or_seed_with_test_or_demos():
+    from rcnf_gym.data.benchmark import benchmark_jobs
+
+    val, test = benchmark_jobs(range(10), 6, split="val"), benchmark_jobs(range(10), 10)
+    assert {j.init_state_id for j in val} == set(SPLITS["val"])
+    assert {j.init_state_id for j in test} == set(SPLITS["test"])
+    demo_seeds = {j.seed for j in demo_jobs(range(10), 100)}
+    assert not {j.seed for j in val} & ({j.seed for j in test} | demo_seeds)
+    assert len({j.name for j in val}) == len(val)
+    assert [j.anomaly for j in val] == [j.anomaly for j in benchmark_jobs(range(10), 6)]
+
+
+def test_benchmark_jobs_refuse_a_training_split():
+    from rcnf_gym.data.benchmark import benchmark_jobs
+
+    with pytest.raises(ValueError, match="split='train'.*'test', 'val'"):
+        benchmark_jobs([5], 1, split="train")
+
+
+def test_a_validation_benchmark_episode_records_its_split(tmp_path):
+    from rcnf_gym.data.benchmark import benchmark_jobs
+
+    job = next(j for j in benchmark_jobs([5], 1, split="val") if not j.anomaly)
+    out = tmp_path / "val.h5"
+    collect([job], out, workers=1, progress=False)
+    (_, episode), *_ = iter_episodes(out)
+    assert episode["attrs"]["split"] == "val" and episode["attrs"]["init_state_id"] in SPLITS["val"]
+
+
+def test_build_benchmark_will_not_mix_splits_in_one_file(tmp_path):
+    import h5py
+
+    from rcnf_gym.cli import main
+
+    out = tmp_path / "bench.h5"
+    with h5py.File(out, "w") as f:
+        f.attrs["benchmark"] = "LIBERO-Anomaly-10"  # no benchmark_split: a file from before the option
+    with pytest.raises(SystemExit, match="holds the 'test' split.*--split 'val'"):
+        main(["build-benchmark", "--split", "val", "--tasks", "5", "--episodes", "1", "--out", str(out)])
+
+
 def test_a_book_variant_job_collects(tmp_path):
     from rcnf_gym.data.collect import _WORKER_ENVS, EpisodeJob, collect_one
 

@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from rcnf_gym.detectors.rcnf.config import ABLATIONS, RCNFConfig
+from rcnf_gym.detectors.rcnf.config import ABLATIONS, RCNFConfig, refuse_other_config
 
 _DEFAULTS = RCNFConfig()
 
@@ -174,6 +174,8 @@ def run_train(args: argparse.Namespace) -> int:
         if args.resume and (out / "model.pt").is_file():
             print(f"[task {i + 1}/{len(keys)}] {key}: trained already ({out / 'model.pt'})")
             members[key] = load(out / "model.pt")
+            saved = members[key].config
+            refuse_other_config(requested_config(args, saved.num_points), saved, str(out / "model.pt"))
             continue
         print(f"[task {i + 1}/{len(keys)}] {key}")
         members[key] = train_rcnf(args, _splits(args.data, args.window, args.stride, [key]), out)
@@ -183,20 +185,24 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def train_rcnf(args: argparse.Namespace, splits: Mapping[str, Any], out: Path) -> Any:
-    """Train (and calibrate) one RC-NF on ``splits`` into ``out`` with the options of ``train``."""
-    from rcnf_gym.detectors.rcnf.detector import RCNFDetector
-
-    train, val = splits["train"], splits.get("val")
-    num_points = len(train[0]["points"][0])  # N is set by the data (the env's points per window)
-    cfg = RCNFConfig.ablation(
+def requested_config(args: argparse.Namespace, num_points: int) -> RCNFConfig:
+    """The flow ``train``'s options ask for, on data of ``num_points`` points a frame."""
+    return RCNFConfig.ablation(
         args.ablation,
         window=args.window,
         num_points=num_points,
         hidden=args.hidden,
         flow_steps=args.flow_steps,
     )
-    det = RCNFDetector(cfg, device=args.device)
+
+
+def train_rcnf(args: argparse.Namespace, splits: Mapping[str, Any], out: Path) -> Any:
+    """Train (and calibrate) one RC-NF on ``splits`` into ``out`` with the options of ``train``."""
+    from rcnf_gym.detectors.rcnf.detector import RCNFDetector
+
+    train, val = splits["train"], splits.get("val")
+    num_points = len(train[0]["points"][0])  # N is set by the data (the env's points per window)
+    det = RCNFDetector(requested_config(args, num_points), device=args.device)
     print(f"training RC-NF ({args.ablation}) on {len(train)} windows of {len(train.tasks)} tasks -> {out}")
     det.fit(
         train,

@@ -80,3 +80,23 @@ class RCNFConfig:
 
     def replace(self, **kw: Any) -> RCNFConfig:
         return replace(self, **kw)
+
+    def differences(self, other: RCNFConfig) -> dict[str, tuple[Any, Any]]:
+        """The fields where ``self`` and ``other`` differ: name -> (self's, other's).
+
+        >>> RCNFConfig(hidden=64).differences(RCNFConfig())
+        {'hidden': (64, 32)}
+        """
+        mine, theirs = self.to_dict(), other.to_dict()
+        return {k: (v, theirs[k]) for k, v in mine.items() if theirs[k] != v}
+
+
+def refuse_other_config(requested: RCNFConfig, saved: RCNFConfig, where: str) -> None:
+    """Raise if resuming from ``where`` would silently swap ``requested`` for a different ``saved``."""
+    changed = requested.differences(saved)
+    if changed:
+        said = ", ".join(f"{k}={a!r} (saved: {b!r})" for k, (a, b) in changed.items())
+        raise ValueError(
+            f"cannot resume from {where!r}: it was trained with another config; this run asks for {said}. "
+            "Pass the saved options, or train into another out directory"
+        )

@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from rcnf_gym.data.windows import WindowDataset, iter_batches, to_batch
 from rcnf_gym.detectors.base import read_checkpoint
-from rcnf_gym.detectors.rcnf.config import RCNFConfig
+from rcnf_gym.detectors.rcnf.config import RCNFConfig, refuse_other_config
 from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
 from rcnf_gym.detectors.rcnf.inputs import StateNorm
 from rcnf_gym.detectors.rcnf.sampler import BalancedHardSampler, balanced_hard_weights
@@ -86,7 +86,9 @@ def _start(det: RCNFDetector, train: WindowDataset, last: Path | None, seed: int
         ckpt = read_checkpoint(last, kind=det.kind)
         if "training" not in ckpt:
             raise ValueError(f"{str(last)!r} has no training state to resume from")
-        det.config = RCNFConfig.from_dict(dict(ckpt["config"]))
+        saved = RCNFConfig.from_dict(dict(ckpt["config"]))
+        refuse_other_config(det.config, saved, str(last))
+        det.config = saved
         det.restore(ckpt)
         unknown = sorted(set(train.tasks) - set(det.tasks))
         if unknown:

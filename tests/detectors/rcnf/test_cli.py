@@ -160,6 +160,10 @@ def test_train_per_task_then_resume_and_calibrate(parser, monkeypatch, make_toy_
     assert args.func(args) == 0
     assert "task_right: trained already" in capsys.readouterr().out and calls[-1] == ["task_up"]
 
+    args = parser.parse_args([*argv, "--hidden", "16"])  # a trained task of another width is not reused
+    with pytest.raises(ValueError, match=r"task_right.*hidden=16 \(saved: 8\)"):
+        args.func(args)
+
     args = parser.parse_args(
         ["calibrate", "--model", str(out / "model.pt"), "--data", str(data), "--alpha", "0.3"]
     )

@@ -101,6 +101,14 @@ def test_resume_refuses_new_tasks_and_needs_out_dir(toy_windows, tmp_path):
         RCNFDetector(**SIZES).fit(train, resume=True, **FIT)
 
 
+def test_resume_refuses_a_checkpoint_of_another_config(toy_windows, tmp_path):
+    train = toy_windows(n_episodes=1)
+    RCNFDetector(**SIZES).fit(train, out_dir=tmp_path, **{**FIT, "epochs": 1})
+    wider = {**SIZES, "hidden": 2 * SIZES["hidden"]}
+    with pytest.raises(ValueError, match=rf"hidden={wider['hidden']} \(saved: {SIZES['hidden']}\)"):
+        RCNFDetector(**wider).fit(train, out_dir=tmp_path, resume=True, **FIT)
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on machines without CUDA")
 def test_cuda_without_a_gpu_is_a_clear_error():
     with pytest.raises(RuntimeError, match="device='cuda' was asked for but torch sees no CUDA device"):
