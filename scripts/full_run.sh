@@ -2,10 +2,10 @@
 # The full-size runs behind the README's tables, on CPU, in the order they depend on each other.
 # Every step is resumable (rerun the script after an interruption) and skips what is done.
 #
-#   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | calib | variants | train |
-#                                  ablations | baselines | eval | per_task (not in all: one RC-NF per
-#                                  task at PT_EPOCHS, two lanes of five tasks; eval picks it up when it
-#                                  exists)
+#   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | val_benchmark | calib |
+#                                  variants | train | ablations | baselines | eval | per_task (not in
+#                                  all: one RC-NF per task at PT_EPOCHS and PT_HIDDEN into PT_OUT, two
+#                                  lanes of five tasks; eval picks runs/rcnf_per_task up when it exists)
 #
 # What the README's tables were made with, on a shared 2-core CPU machine (times at load 3-4):
 # demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
@@ -20,6 +20,7 @@ cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
 DEMOS=data/libero10_demos.h5
 BENCH=data/libero_anomaly10.h5
+VAL_BENCH=data/libero_anomaly10_val.h5   # the same anomalies on the validation init states: for tuning
 WORKERS=${WORKERS:-2}
 STRIDE=${STRIDE:-3}          # training windows every 3rd frame (CPU budget; the default is 1)
 EPOCHS=${EPOCHS:-16}         # the default is 100; see the README for what the CPU allowed
@@ -28,7 +29,9 @@ ABL_EPOCHS=${ABL_EPOCHS:-6}
 FD_STRIDE=${FD_STRIDE:-4}
 FD_EPOCHS=${FD_EPOCHS:-10}
 PT_EPOCHS=${PT_EPOCHS:-64}   # per-task models: 64 epochs took RC-NF to 0.915 / 0.852 at demo scale
-PT_HIDDEN=${PT_HIDDEN:-32}   # per-task RCPQNet width (64 helped tasks 0 and 4; see the README)
+PT_HIDDEN=${PT_HIDDEN:-32}   # per-task RCPQNet width (see the README for 64, chosen on VAL_BENCH)
+PT_OUT=${PT_OUT:-runs/rcnf_per_task}
+PT_LANES=${PT_LANES:-"0,2,4,6,8 1,3,5,7,9"}  # one training process (one core) per lane
 DEVICE=${DEVICE:-cpu}
 lane=${1:-all}
 
@@ -39,6 +42,9 @@ if run demos; then      # 50 episodes a task (init states 0-49)
 fi
 if run benchmark; then  # LIBERO-Anomaly-10 on the held-out init states 40-49
   rcnf-gym build-benchmark --episodes 10 --workers "$WORKERS" --out "$BENCH"
+fi
+if run val_benchmark; then  # 6 episodes per task and anomaly on the validation init states 30-33
+  rcnf-gym build-benchmark --split val --episodes 6 --workers "$WORKERS" --out "$VAL_BENCH"
 fi
 if run calib; then      # 3 rounds over the calibration init states: 9 episodes per split and task
   rcnf-gym collect --tasks all --splits calib1,calib2 --episodes 18 --workers "$WORKERS" --out "$DEMOS"
@@ -68,13 +74,20 @@ if run baselines; then
 fi
 if [[ $lane == per_task ]]; then  # two lanes of five tasks (one core each), then one checkpoint
   per_task() {
-    rcnf-gym train --per-task --data "$DEMOS" --tasks "$1" --out runs/rcnf_per_task --stride "$STRIDE" \
+    rcnf-gym train --per-task --data "$DEMOS" --tasks "$1" --out "$PT_OUT" --stride "$STRIDE" \
         --epochs "$PT_EPOCHS" --hidden "$PT_HIDDEN" --device "$DEVICE" --resume --no-progress
   }
-  per_task 0,2,4,6,8 > runs/rcnf_per_task_lane1.log 2>&1 & first=$!
-  per_task 1,3,5,7,9
-  wait "$first"
-  per_task all  # every task is trained by now: this joins them into runs/rcnf_per_task/model.pt
+  read -ra lanes <<< "$PT_LANES"
+  pids=()
+  for i in "${!lanes[@]}"; do
+    if (( i + 1 < ${#lanes[@]} )); then
+      per_task "${lanes[i]}" > "${PT_OUT}_lane$((i + 1)).log" 2>&1 & pids+=($!)
+    else
+      per_task "${lanes[i]}"   # the last lane in the foreground
+    fi
+  done
+  for pid in "${pids[@]}"; do wait "$pid"; done
+  per_task all  # every task is trained by now: this joins them into $PT_OUT/model.pt
 fi
 if run eval; then
   extra=(); [[ -f runs/rcnf_per_task/model.pt ]] && extra=(runs/rcnf_per_task)
