@@ -9,7 +9,8 @@ per-window latency (batch 1) is measured beside it. ``--score-every`` adds monit
 every k-th step (``RCNFMonitorWrapper(score_every=k)``); ``--asynchronous`` adds monitors that score
 every step in a process of their own (``RCNFMonitorWrapper(asynchronous=True)``: one step behind,
 on another core). Writes
-benchmarks/results/monitor_overhead.{json,md} (``--env fetch``: monitor_overhead_fetch.{json,md}).
+benchmarks/results/monitor_overhead.{json,md} (``--env fetch``: monitor_overhead_fetch.{json,md};
+``--name NAME``: NAME.{json,md}).
 """
 
 from __future__ import annotations
@@ -42,6 +43,11 @@ def main() -> None:
     )
     parser.add_argument(
         "--asynchronous", action="store_true", help="also each detector scoring in a process of its own"
+    )
+    parser.add_argument(
+        "--name",
+        default=None,
+        help="results file stem (default monitor_overhead[_fetch]), in benchmarks/results",
     )
     args = parser.parse_args()
     import torch
@@ -103,7 +109,7 @@ def main() -> None:
             }
         )
     OUT.mkdir(parents=True, exist_ok=True)
-    stem = "monitor_overhead" + ("_fetch" if args.env == "fetch" else "")
+    stem = args.name or "monitor_overhead" + ("_fetch" if args.env == "fetch" else "")
     (OUT / f"{stem}.json").write_text(json.dumps(rows, indent=2))
     lines = [
         "| detector | plain steps/s | monitored steps/s | overhead | score latency (batch 1) |",

@@ -50,12 +50,11 @@ def _check_benchmark_split(out: str, split: str) -> None:
     """Refuse to add one split's episodes to a benchmark file of the other split."""
     from pathlib import Path
 
+    from rcnf_gym.data.benchmark import benchmark_split
+
     if not Path(out).is_file():
         return
-    import h5py
-
-    with h5py.File(out, "r") as f:
-        existing = str(f.attrs.get("benchmark_split", "test"))  # files before the option are test
+    existing = benchmark_split(out)
     if existing != split:
         raise SystemExit(
             f"{out!r} holds the {existing!r} split's episodes, not --split {split!r}'s; "

@@ -13,6 +13,7 @@ anomalous ones. Episodes whose anomaly never triggered are reported and left out
 from __future__ import annotations
 
 from collections.abc import Iterable
+from pathlib import Path
 
 from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob
 from rcnf_gym.envs.tasks import BOOK_TASK_INDEX, task_by_index
@@ -69,3 +70,11 @@ def benchmark_jobs(tasks: Iterable[int], episodes: int = 10, split: str = "test"
                 jobs.append(EpisodeJob(task, pool[counter % len(pool)], seed, anomaly, kwargs))
                 counter += 1
     return jobs
+
+
+def benchmark_split(path: str | Path) -> str:
+    """The split a benchmark file was built on (``build-benchmark --split``; older files: test)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return str(f.attrs.get("benchmark_split", "test"))

@@ -49,11 +49,13 @@ def write_evaluation(
     warmups: Mapping[str, int],
     out_dir: str | Path,
     ablations: Sequence[str] = (),
+    split: str = "test",
 ) -> dict:
     """Metrics, tables, JSON and plots of scored episodes, per detector; the offline and the live
     evaluation both end here, so their output files have one layout.
 
     ``warmups``: the frames before each detector's window is full (T - 1), left out of alarms.
+    ``split``: the benchmark split the episodes are from; the tables' title names a ``val`` one.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -76,6 +78,10 @@ def write_evaluation(
 
     families = {getattr(find_task(e.task), "family", "") for eps in scored.values() for e in eps}
     benchmark = "FetchAnomaly" if families == {"fetch"} else "LIBERO-Anomaly-10"
+    if split != "test":
+        from rcnf_gym.data.collect import SPLITS
+
+        benchmark += f", {split} split (init states {SPLITS[split][0]}-{SPLITS[split][-1]})"
     write_report(results, out, ablations=ablations if len(ablations) > 1 else (), benchmark=benchmark)
     return results
 
@@ -180,4 +186,6 @@ def evaluate(
         warmups[name] = detector_window(detector) - 1
         if is_rcnf(detector):
             ablations.append(name)
-    return write_evaluation(scored, warmups, out_dir, ablations)
+    from rcnf_gym.data.benchmark import benchmark_split
+
+    return write_evaluation(scored, warmups, out_dir, ablations, split=benchmark_split(benchmark))

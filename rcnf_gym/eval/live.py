@@ -460,7 +460,7 @@ def evaluate_live(
     )
     warmups = {name: detector_window(d) - 1 for name, d in detectors.items()}
     ablations = [name for name, d in detectors.items() if is_rcnf(d)]
-    results = write_evaluation(scored, warmups, out_dir, ablations)
+    results = write_evaluation(scored, warmups, out_dir, ablations, split=split)
     path = Path(out_dir) / "live_episodes.json"
     path.write_text(json.dumps([e.summary() for e in records], indent=1, default=_json_default))
     return results

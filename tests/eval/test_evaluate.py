@@ -14,16 +14,18 @@ from rcnf_gym.eval.evaluate import evaluate, scoring_fingerprint
 from rcnf_gym.eval.offline import score_benchmark
 
 
-def _benchmark(path):
+def _benchmark(path, split="test"):
     episodes = []
+    first = 40 if split == "test" else 30
     for k in range(4):
-        ep = fake_episode(30, seed=k, split="test", init_state_id=40 + k)
+        ep = fake_episode(30, seed=k, split=split, init_state_id=first + k)
         if k % 2:
             ep["points"][15:] += 0.8  # the objects jump away from frame 15 on
             ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
             ep["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
         episodes.append((f"ep{k}", ep))
-    write_episode_file(path, episodes, {"benchmark": "LIBERO-Anomaly-10"})
+    attrs = {"benchmark": "LIBERO-Anomaly-10"} | ({} if split == "test" else {"benchmark_split": split})
+    write_episode_file(path, episodes, attrs)
 
 
 def _detector(tmp_path):
@@ -55,6 +57,16 @@ def test_scores_are_cached_and_a_new_threshold_needs_no_rescoring(tmp_path, monk
     second = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)
     assert second["maha"]["slippage"]["tpr"] == 1.0
     assert second["maha"]["slippage"]["auc"] == first["maha"]["slippage"]["auc"]
+
+
+def test_a_validation_benchmark_says_so_in_its_tables(tmp_path):
+    _, ckpt = _detector(tmp_path)
+    for split in ("test", "val"):
+        _benchmark(tmp_path / f"{split}.h5", split)
+        evaluate(tmp_path / f"{split}.h5", [ckpt.parent], tmp_path / split, progress=False)
+    test_md, val_md = ((tmp_path / s / "results.md").read_text() for s in ("test", "val"))
+    assert "on LIBERO-Anomaly-10**" in test_md and "val split" not in test_md
+    assert "on LIBERO-Anomaly-10, val split (init states 30-33)**" in val_md
 
 
 def test_a_time_varying_threshold_becomes_one_per_frame(tmp_path):
