@@ -5,13 +5,13 @@
 #   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | val_benchmark | calib |
 #                                  variants | train | ablations | baselines | eval | per_task (not in
 #                                  all: one RC-NF per task at PT_EPOCHS and PT_HIDDEN into PT_OUT, two
-#                                  lanes of five tasks; eval picks runs/rcnf_per_task up when it exists)
+#                                  lanes of five tasks; eval picks runs/rcnf_per_task[_h64] up when they exist)
 #
 # What the README's tables were made with, on a shared 2-core CPU machine (times at load 3-4):
 # demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
 # baselines ~15 min, evaluation ~20 min; `benchmark`/`calib`/`baselines` and `train`/`ablations` can
 # run as two parallel lanes. Session 6, at a load of about 2: demos 18 min, benchmark 18, calib 5,
-# per_task 64 (two lanes), evaluating it with Mahalanobis and kNN 3 (--workers 2). Training runs on
+# per_task 64 (two lanes; session 7 at width 64: 97), val_benchmark 10, evaluating it with Mahalanobis and kNN 3 (--workers 2). Training runs on
 # one torch thread (OMP_NUM_THREADS=1): on a shared 2-core machine two threads were measured up to
 # 20x slower. With a GPU, pass DEVICE=cuda and the paper's
 # schedule (STRIDE=1 EPOCHS=100).
@@ -29,8 +29,8 @@ ABL_EPOCHS=${ABL_EPOCHS:-6}
 FD_STRIDE=${FD_STRIDE:-4}
 FD_EPOCHS=${FD_EPOCHS:-10}
 PT_EPOCHS=${PT_EPOCHS:-64}   # per-task models: 64 epochs took RC-NF to 0.915 / 0.852 at demo scale
-PT_HIDDEN=${PT_HIDDEN:-32}   # per-task RCPQNet width (see the README for 64, chosen on VAL_BENCH)
-PT_OUT=${PT_OUT:-runs/rcnf_per_task}
+PT_HIDDEN=${PT_HIDDEN:-64}   # per-task RCPQNet width, chosen on VAL_BENCH (32: session 6's row)
+PT_OUT=${PT_OUT:-runs/rcnf_per_task_h64}
 PT_LANES=${PT_LANES:-"0,2,4,6,8 1,3,5,7,9"}  # one training process (one core) per lane
 DEVICE=${DEVICE:-cpu}
 lane=${1:-all}
@@ -90,7 +90,8 @@ if [[ $lane == per_task ]]; then  # two lanes of five tasks (one core each), the
   per_task all  # every task is trained by now: this joins them into $PT_OUT/model.pt
 fi
 if run eval; then
-  extra=(); [[ -f runs/rcnf_per_task/model.pt ]] && extra=(runs/rcnf_per_task)
+  extra=()
+  for d in runs/rcnf_per_task runs/rcnf_per_task_h64; do [[ -f $d/model.pt ]] && extra+=("$d"); done
   rcnf-gym evaluate --benchmark "$BENCH" --out runs/eval \
       --detectors runs/rcnf "${extra[@]}" runs/faildetect runs/mahalanobis runs/knn \
       runs/rcnf_no_task_embedding runs/rcnf_no_robot_state runs/rcnf_no_positional_branch runs/rcnf_no_shape_branch
