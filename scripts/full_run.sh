@@ -43,7 +43,7 @@ fi
 if run benchmark; then  # LIBERO-Anomaly-10 on the held-out init states 40-49
   rcnf-gym build-benchmark --episodes 10 --workers "$WORKERS" --out "$BENCH"
 fi
-if run val_benchmark; then  # 6 episodes per task and anomaly on the validation init states 30-33
+if run val_benchmark; then  # 6 episodes per task and anomaly on the validation init states 30-33 (10 min)
   rcnf-gym build-benchmark --split val --episodes 6 --workers "$WORKERS" --out "$VAL_BENCH"
 fi
 if run calib; then      # 3 rounds over the calibration init states: 9 episodes per split and task
