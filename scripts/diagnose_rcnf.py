@@ -31,7 +31,7 @@ from rcnf_gym.data.demos import HDF5WindowDataset, open_window_splits
 from rcnf_gym.data.episodes import iter_episodes
 from rcnf_gym.detectors import load
 from rcnf_gym.detectors.rcnf.cli import task_names
-from rcnf_gym.eval.evaluate import checkpoint_path, detector_name, scoring_fingerprint
+from rcnf_gym.eval.evaluate import cached_scores, checkpoint_path
 
 ANOMALIES = ("gripper_open", "slippage", "spatial_misalignment")
 
@@ -148,15 +148,10 @@ def main() -> None:
     parser.add_argument("--stride", type=int, default=8)
     args = parser.parse_args()
     detector = load(checkpoint_path(args.model))
-    cache = (
-        args.eval
-        / "scores"
-        / f"{detector_name(args.model)}-{scoring_fingerprint(detector, args.benchmark)}.npz"
-    )
-    if not cache.is_file():
-        raise SystemExit(f"error: no cached scores at {cache}; run `rcnf-gym evaluate` with this model first")
-    with np.load(cache) as data:
-        scores = {k: data[k] for k in data.files}
+    try:
+        scores = cached_scores(args.model, args.benchmark, args.eval)
+    except FileNotFoundError as err:
+        raise SystemExit(f"error: {err}") from None
     split_levels(detector, args.demos, args.stride)
     per_task(detector, scores, args.benchmark)
     phase_levels(scores, args.benchmark)

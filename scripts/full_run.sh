@@ -5,16 +5,17 @@
 #   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | val_benchmark | calib |
 #                                  variants | train | ablations | baselines | eval | per_task (not in
 #                                  all: one RC-NF per task at PT_EPOCHS and PT_HIDDEN into PT_OUT, two
-#                                  lanes of five tasks; eval picks runs/rcnf_per_task[_h64] up when they exist)
+#                                  lanes of five tasks; eval picks up runs/rcnf_per_task[_h64] if
+#                                  they exist)
 #
 # What the README's tables were made with, on a shared 2-core CPU machine (times at load 3-4):
 # demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
 # baselines ~15 min, evaluation ~20 min; `benchmark`/`calib`/`baselines` and `train`/`ablations` can
 # run as two parallel lanes. Session 6, at a load of about 2: demos 18 min, benchmark 18, calib 5,
-# per_task 64 (two lanes; session 7 at width 64: 97), val_benchmark 10, evaluating it with Mahalanobis and kNN 3 (--workers 2). Training runs on
+# per_task 64 at width 32 (two lanes), evaluating it with Mahalanobis and kNN 3 (--workers 2).
+# Session 7: val_benchmark 10, per_task at width 64 97 (eight tasks, two lanes). Training runs on
 # one torch thread (OMP_NUM_THREADS=1): on a shared 2-core machine two threads were measured up to
-# 20x slower. With a GPU, pass DEVICE=cuda and the paper's
-# schedule (STRIDE=1 EPOCHS=100).
+# 20x slower. With a GPU, pass DEVICE=cuda and the paper's schedule (STRIDE=1 EPOCHS=100).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1

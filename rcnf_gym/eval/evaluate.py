@@ -124,6 +124,22 @@ def _feed(digest, value) -> None:
         digest.update(repr(value).encode())
 
 
+def cached_scores(run: str | Path, benchmark: str | Path, out_dir: str | Path = "runs/eval") -> dict:
+    """The per-frame scores (episode name -> array) that ``evaluate(benchmark, [run], out_dir)``
+    cached for this run's current weights; a clear error if it has not scored them yet."""
+    from rcnf_gym.detectors import load
+
+    detector = load(checkpoint_path(run))
+    fingerprint = scoring_fingerprint(detector, benchmark)
+    scores = _cached_scores(Path(out_dir) / "scores", detector_name(run), fingerprint)
+    if scores is None:
+        raise FileNotFoundError(
+            f"no cached scores of {str(run)!r} on {str(benchmark)!r} in {str(out_dir)!r}/scores; "
+            f"run `rcnf-gym evaluate --benchmark {benchmark} --detectors {run} --out {out_dir}` first"
+        )
+    return scores
+
+
 def _cached_scores(cache: Path | None, name: str, fingerprint: str) -> dict | None:
     file = None if cache is None else cache / f"{name}-{fingerprint}.npz"
     if file is None or not file.is_file():

@@ -415,7 +415,6 @@ def evaluate_live(
     out_dir: str | Path,
     tasks: Sequence[int] = (5,),
     episodes: int = 10,
-    split: str = "test",
     jobs: Sequence[EpisodeJob] | None = None,
     num_envs: int = 2,
     policy_factory: PolicyFactory | None = None,
@@ -426,6 +425,7 @@ def evaluate_live(
     vectorization: str = "async",
     progress: bool = True,
     backend: Backend | None = None,
+    split: str = "test",
 ) -> dict:
     """The offline evaluation's tables, JSON and plots, from live rollouts of the benchmark's jobs.
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from fake_episodes import fake_episode
 
 import rcnf_gym.eval.offline as offline
@@ -10,7 +11,7 @@ from rcnf_gym.data.episodes import write_episode_file
 from rcnf_gym.data.windows import ArrayWindowDataset
 from rcnf_gym.detectors import load
 from rcnf_gym.detectors.baselines import MahalanobisDetector
-from rcnf_gym.eval.evaluate import evaluate, scoring_fingerprint
+from rcnf_gym.eval.evaluate import cached_scores, evaluate, scoring_fingerprint
 from rcnf_gym.eval.offline import score_benchmark
 
 
@@ -57,6 +58,19 @@ def test_scores_are_cached_and_a_new_threshold_needs_no_rescoring(tmp_path, monk
     second = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)
     assert second["maha"]["slippage"]["tpr"] == 1.0
     assert second["maha"]["slippage"]["auc"] == first["maha"]["slippage"]["auc"]
+
+
+def test_cached_scores_are_the_scores_evaluate_computed(tmp_path):
+    bench = tmp_path / "bench.h5"
+    _benchmark(bench)
+    det, ckpt = _detector(tmp_path)
+    with pytest.raises(FileNotFoundError, match="run `rcnf-gym evaluate"):
+        cached_scores(ckpt.parent, bench, tmp_path / "eval")
+    evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)
+    cached = cached_scores(ckpt.parent, bench, tmp_path / "eval")
+    fresh = {e.name: e.scores for e in score_benchmark(det, bench)}
+    assert sorted(cached) == sorted(fresh)
+    assert all(np.allclose(cached[n], fresh[n]) for n in fresh)
 
 
 def test_a_validation_benchmark_says_so_in_its_tables(tmp_path):
