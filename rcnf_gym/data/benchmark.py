@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
-from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob
+from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob, split_of
 from rcnf_gym.envs.tasks import BOOK_TASK_INDEX, task_by_index
 from rcnf_gym.wrappers.misplacement import COMPARTMENTS
 
@@ -70,6 +70,26 @@ def benchmark_jobs(tasks: Iterable[int], episodes: int = 10, split: str = "test"
                 jobs.append(EpisodeJob(task, pool[counter % len(pool)], seed, anomaly, kwargs))
                 counter += 1
     return jobs
+
+
+def jobs_split(jobs: Iterable[EpisodeJob], expected: str | None = None) -> str:
+    """The split every job's init state is from, for naming a job list's results.
+
+    A mix of splits is named as such (``"mixed (test, val)"``). ``expected`` (a caller's claim)
+    must match what the jobs say, else ``ValueError``:
+
+    >>> jobs_split(benchmark_jobs([5], 1, split="val"))
+    'val'
+    >>> jobs_split(benchmark_jobs([5], 1) + benchmark_jobs([5], 1, split="val"))
+    'mixed (test, val)'
+    """
+    found = sorted({split_of(j.init_state_id) for j in jobs})
+    if not found:
+        raise ValueError("no jobs: expected at least one EpisodeJob")
+    name = found[0] if len(found) == 1 else f"mixed ({', '.join(found)})"
+    if expected is not None and expected != name:
+        raise ValueError(f"split={expected!r}, but the jobs' init states are from the {name!r} split")
+    return name
 
 
 def benchmark_split(path: str | Path) -> str:

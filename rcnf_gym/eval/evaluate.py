@@ -55,7 +55,7 @@ def write_evaluation(
     evaluation both end here, so their output files have one layout.
 
     ``warmups``: the frames before each detector's window is full (T - 1), left out of alarms.
-    ``split``: the benchmark split the episodes are from; the tables' title names a ``val`` one.
+    ``split``: the split the episodes are from; the tables' title names any but ``test``.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -81,7 +81,8 @@ def write_evaluation(
     if split != "test":
         from rcnf_gym.data.collect import SPLITS
 
-        benchmark += f", {split} split (init states {SPLITS[split][0]}-{SPLITS[split][-1]})"
+        ids = SPLITS.get(split)
+        benchmark += f", {split} split (init states {ids[0]}-{ids[-1]})" if ids else f", {split} splits"
     write_report(results, out, ablations=ablations if len(ablations) > 1 else (), benchmark=benchmark)
     return results
 

@@ -425,13 +425,14 @@ def evaluate_live(
     vectorization: str = "async",
     progress: bool = True,
     backend: Backend | None = None,
-    split: str = "test",
+    split: str | None = None,
 ) -> dict:
     """The offline evaluation's tables, JSON and plots, from live rollouts of the benchmark's jobs.
 
     ``detectors``: checkpoint paths / run directories (as ``evaluate``), or name -> detector.
     ``jobs`` (default: ``benchmark_jobs(tasks, episodes, split)``, the ``build-benchmark`` job list) and
-    the rest as :func:`run_live`. Also writes ``live_episodes.json``: every episode's job, sub-env,
+    the rest as :func:`run_live`. ``split`` (default ``"test"``) names the results' split; given
+    ``jobs``, it is read off their init states, and a ``split`` that disagrees is a ``ValueError``. Also writes ``live_episodes.json``: every episode's job, sub-env,
     length, ``t_anomaly``, parameters and whether it was kept (and why not). Returns the results.
     """
     from rcnf_gym.eval.evaluate import detector_name, is_rcnf, write_evaluation
@@ -441,10 +442,13 @@ def evaluate_live(
         from rcnf_gym.eval.evaluate import checkpoint_path
 
         detectors = {detector_name(p): load(checkpoint_path(p)) for p in detectors}
-    if jobs is None:
-        from rcnf_gym.data.benchmark import benchmark_jobs
+    from rcnf_gym.data.benchmark import benchmark_jobs, jobs_split
 
+    if jobs is None:
+        split = split or "test"
         jobs = benchmark_jobs(tasks, episodes, split=split)
+    else:
+        split = jobs_split(jobs, split)
     scored, records = run_live(
         detectors,
         jobs,

@@ -117,6 +117,28 @@ def test_benchmark_jobs_refuse_a_training_split():
         benchmark_jobs([5], 1, split="train")
 
 
+def test_a_job_list_names_its_split_and_refuses_a_wrong_claim():
+    from rcnf_gym.data.benchmark import benchmark_jobs, jobs_split
+
+    val, test = benchmark_jobs([5], 1, split="val"), benchmark_jobs([5], 1)
+    assert (jobs_split(val), jobs_split(test, "test")) == ("val", "test")
+    assert jobs_split(demo_jobs([5], 2, ["train"])) == "train"
+    assert jobs_split(val + test) == "mixed (test, val)"
+    with pytest.raises(ValueError, match="split='test'.*'val' split"):
+        jobs_split(val, "test")
+    with pytest.raises(ValueError, match="no jobs"):
+        jobs_split([])
+
+
+def test_live_evaluation_refuses_a_split_its_jobs_are_not_from(tmp_path):
+    from rcnf_gym.data.benchmark import benchmark_jobs
+    from rcnf_gym.eval.live import evaluate_live
+
+    with pytest.raises(ValueError, match="split='test'.*'val' split"):
+        evaluate_live({}, tmp_path, jobs=benchmark_jobs([5], 1, split="val"), split="test")
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_validation_benchmark_episode_records_its_split(tmp_path):
     from rcnf_gym.data.benchmark import benchmark_jobs
 
