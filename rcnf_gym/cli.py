@@ -46,14 +46,26 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_benchmark_split(out: str, split: str) -> None:
-    """Refuse to add one split's episodes to a benchmark file of the other split."""
+WRONG_TASK_BENCHMARK = "LIBERO-Anomaly-10 wrong-task rollouts"
+
+
+def _check_benchmark_file(out: str, split: str, kind: str) -> None:
+    """Refuse to add one split's episodes, or one kind of benchmark's, to a file of another."""
     from pathlib import Path
+
+    import h5py
 
     from rcnf_gym.data.benchmark import benchmark_split
 
     if not Path(out).is_file():
         return
+    with h5py.File(out, "r") as f:
+        existing_kind = str(f.attrs.get("benchmark", kind))
+    if existing_kind != kind:
+        raise SystemExit(
+            f"{out!r} holds {existing_kind!r} episodes, not {kind!r}; pass another --out "
+            f"(the wrong-task rollouts go to data/libero_wrong_task.h5 by default)"
+        )
     existing = benchmark_split(out)
     if existing != split:
         raise SystemExit(
@@ -68,15 +80,27 @@ def _build_benchmark(args: argparse.Namespace) -> int:
     from rcnf_gym.data.benchmark import benchmark_jobs
     from rcnf_gym.data.collect import collect, parse_tasks
 
-    _check_benchmark_split(args.out, args.split)
-    jobs = benchmark_jobs(parse_tasks(args.tasks), args.episodes, split=args.split)
+    if args.wrong_task:
+        from rcnf_gym.data.wrong_task import wrong_task_jobs
+
+        if args.tasks not in ("all", "5"):
+            raise SystemExit(f"--wrong-task runs on the book task (5) only; got --tasks {args.tasks!r}")
+        jobs, kind = wrong_task_jobs(args.episodes, split=args.split), WRONG_TASK_BENCHMARK
+        args.out = args.out or "data/libero_wrong_task.h5"
+    else:
+        jobs, kind = (
+            benchmark_jobs(parse_tasks(args.tasks), args.episodes, split=args.split),
+            "LIBERO-Anomaly-10",
+        )
+        args.out = args.out or "data/libero_anomaly10.h5"
+    _check_benchmark_file(args.out, args.split, kind)
     env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
     report = collect(
         jobs,
         args.out,
         workers=args.workers,
         env_kwargs=env_kwargs,
-        file_attrs={"benchmark": "LIBERO-Anomaly-10", "benchmark_split": args.split},
+        file_attrs={"benchmark": kind, "benchmark_split": args.split},
     )
     _print_collect_report(report, args.out)
     return 0
@@ -222,7 +246,16 @@ def build_parser() -> argparse.ArgumentParser:
         default="test",
         help="test: init states 40-49 (the benchmark); val: 30-33, for tuning (write it to its own --out)",
     )
-    p.add_argument("--out", default="data/libero_anomaly10.h5")
+    p.add_argument(
+        "--wrong-task",
+        action="store_true",
+        help="instead: the book task with the variant tasks' experts driving (to data/libero_wrong_task.h5)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="default data/libero_anomaly10.h5 (--wrong-task: data/libero_wrong_task.h5)",
+    )
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
     p.add_argument("--num-points", type=int, default=64)

@@ -42,7 +42,7 @@ SPLITS: dict[str, list[int]] = {
     "test": list(range(40, 50)),
 }
 DEMO_SPLITS = ("train", "val", "calib1", "calib2")
-SEED_BASE = {"demo": 0, "benchmark": 5_000_000, "benchmark_val": 6_000_000}
+SEED_BASE = {"demo": 0, "benchmark": 5_000_000, "benchmark_val": 6_000_000, "wrong_task": 7_000_000}
 MAX_STEPS = 520
 IDLE_STEPS = 10  # steps after the expert is done, before success is read
 
@@ -236,15 +236,19 @@ def _worker_env(task_index: int, env_kwargs: dict):
 
 def collect_one(job: EpisodeJob, parts_dir: str, env_kwargs: dict) -> dict[str, Any]:
     """Run one job and write its part file (episode) or failure record; returns a summary."""
+    from rcnf_gym.data.wrong_task import WRONG_TASK, run_wrong_task_episode
     from rcnf_gym.experts import make_expert
 
     env = _worker_env(job.task_index, env_kwargs)
-    if job.anomaly:
+    if job.anomaly and job.anomaly != WRONG_TASK:
         from rcnf_gym.wrappers.anomaly_injection import AnomalyInjectionWrapper
 
         env = AnomalyInjectionWrapper(env, job.anomaly, **dict(job.anomaly_kwargs))
     try:
-        episode = run_expert_episode(env, make_expert(job.task_index), job)
+        if job.anomaly == WRONG_TASK:  # not an env anomaly: another task's expert drives
+            episode = run_wrong_task_episode(env, job)
+        else:
+            episode = run_expert_episode(env, make_expert(job.task_index), job)
         length = len(episode["actions"])
         if job.anomaly:  # anomalous episodes are kept whatever the outcome, if the anomaly happened
             success = episode["attrs"]["t_anomaly"] >= 0

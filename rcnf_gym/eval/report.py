@@ -20,6 +20,7 @@ ANOMALY_TITLES = {
     "slippage": "Gripper Slippage",
     "misplace": "Misplace",
     "spatial_misalignment": "Spatial Misalignment",
+    "wrong_task": "Wrong-task rollout",
     "average": "Average",
 }
 
