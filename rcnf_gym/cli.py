@@ -46,21 +46,15 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
-WRONG_TASK_BENCHMARK = "LIBERO-Anomaly-10 wrong-task rollouts"
-
-
 def _check_benchmark_file(out: str, split: str, kind: str) -> None:
     """Refuse to add one split's episodes, or one kind of benchmark's, to a file of another."""
     from pathlib import Path
 
-    import h5py
-
-    from rcnf_gym.data.benchmark import benchmark_split
+    from rcnf_gym.data.benchmark import benchmark_kind, benchmark_split
 
     if not Path(out).is_file():
         return
-    with h5py.File(out, "r") as f:
-        existing_kind = str(f.attrs.get("benchmark", kind))
+    existing_kind = benchmark_kind(out)
     if existing_kind != kind:
         raise SystemExit(
             f"{out!r} holds {existing_kind!r} episodes, not {kind!r}; pass another --out "
@@ -81,7 +75,7 @@ def _build_benchmark(args: argparse.Namespace) -> int:
     from rcnf_gym.data.collect import collect, parse_tasks
 
     if args.wrong_task:
-        from rcnf_gym.data.wrong_task import wrong_task_jobs
+        from rcnf_gym.data.wrong_task import WRONG_TASK_BENCHMARK, wrong_task_jobs
 
         if args.tasks not in ("all", "5"):
             raise SystemExit(f"--wrong-task runs on the book task (5) only; got --tasks {args.tasks!r}")

@@ -92,6 +92,15 @@ def jobs_split(jobs: Iterable[EpisodeJob], expected: str | None = None) -> str:
     return name
 
 
+def benchmark_kind(path: str | Path) -> str:
+    """What a benchmark file holds (its ``benchmark`` attribute): ``"LIBERO-Anomaly-10"`` or
+    :data:`~rcnf_gym.data.wrong_task.WRONG_TASK_BENCHMARK`."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return str(f.attrs.get("benchmark", "LIBERO-Anomaly-10"))
+
+
 def benchmark_split(path: str | Path) -> str:
     """The split a benchmark file was built on (``build-benchmark --split``; older files: test)."""
     import h5py

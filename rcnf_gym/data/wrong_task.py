@@ -29,6 +29,8 @@ from rcnf_gym.experts import make_expert
 from rcnf_gym.experts.book import COMPARTMENTS as EXPERT_COMPARTMENTS
 
 WRONG_TASK = "wrong_task"
+WRONG_TASK_BENCHMARK = "LIBERO-Anomaly-10 wrong-task rollouts"
+"""the ``benchmark`` attribute of a file of them (``build-benchmark --wrong-task``)"""
 VARIANT_OF = {where: task for task, where in EXPERT_COMPARTMENTS.items() if task != BOOK_TASK_INDEX}
 """compartment -> the variant task whose expert puts the book there (left 10, front 11, right 12)"""
 ACTION_TOLERANCE = 1e-6  # actions closer than this count as the same

@@ -50,12 +50,14 @@ def write_evaluation(
     out_dir: str | Path,
     ablations: Sequence[str] = (),
     split: str = "test",
+    benchmark: str | None = None,
 ) -> dict:
     """Metrics, tables, JSON and plots of scored episodes, per detector; the offline and the live
     evaluation both end here, so their output files have one layout.
 
     ``warmups``: the frames before each detector's window is full (T - 1), left out of alarms.
     ``split``: the split the episodes are from; the tables' title names any but ``test``.
+    ``benchmark``: its name in the title (default: LIBERO-Anomaly-10, or FetchAnomaly for Fetch).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -77,7 +79,7 @@ def write_evaluation(
     from rcnf_gym.envs.tasks import find_task
 
     families = {getattr(find_task(e.task), "family", "") for eps in scored.values() for e in eps}
-    benchmark = "FetchAnomaly" if families == {"fetch"} else "LIBERO-Anomaly-10"
+    benchmark = benchmark or ("FetchAnomaly" if families == {"fetch"} else "LIBERO-Anomaly-10")
     if split != "test":
         from rcnf_gym.data.collect import SPLITS
 
@@ -203,6 +205,14 @@ def evaluate(
         warmups[name] = detector_window(detector) - 1
         if is_rcnf(detector):
             ablations.append(name)
-    from rcnf_gym.data.benchmark import benchmark_split
+    from rcnf_gym.data.benchmark import benchmark_kind, benchmark_split
 
-    return write_evaluation(scored, warmups, out_dir, ablations, split=benchmark_split(benchmark))
+    kind = benchmark_kind(benchmark)
+    return write_evaluation(
+        scored,
+        warmups,
+        out_dir,
+        ablations,
+        split=benchmark_split(benchmark),
+        benchmark=None if kind == "LIBERO-Anomaly-10" else kind,
+    )

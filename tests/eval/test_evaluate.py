@@ -15,7 +15,7 @@ from rcnf_gym.eval.evaluate import cached_scores, evaluate, scoring_fingerprint
 from rcnf_gym.eval.offline import score_benchmark
 
 
-def _benchmark(path, split="test"):
+def _benchmark(path, split="test", kind="LIBERO-Anomaly-10"):
     episodes = []
     first = 40 if split == "test" else 30
     for k in range(4):
@@ -25,7 +25,7 @@ def _benchmark(path, split="test"):
             ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
             ep["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
         episodes.append((f"ep{k}", ep))
-    attrs = {"benchmark": "LIBERO-Anomaly-10"} | ({} if split == "test" else {"benchmark_split": split})
+    attrs = {"benchmark": kind} | ({} if split == "test" else {"benchmark_split": split})
     write_episode_file(path, episodes, attrs)
 
 
@@ -93,3 +93,12 @@ def test_a_time_varying_threshold_becomes_one_per_frame(tmp_path):
     t = np.arange(30)
     expected = (episodes[0].scores > 2.0 * t) & (t >= 11)
     np.testing.assert_array_equal(episodes[0].alarms(warmup=11), expected)
+
+
+def test_a_wrong_task_file_is_named_in_its_tables(tmp_path):
+    from rcnf_gym.data.wrong_task import WRONG_TASK_BENCHMARK
+
+    _, ckpt = _detector(tmp_path)
+    _benchmark(tmp_path / "wrong.h5", kind=WRONG_TASK_BENCHMARK)
+    evaluate(tmp_path / "wrong.h5", [ckpt.parent], tmp_path / "out", progress=False)
+    assert f"on {WRONG_TASK_BENCHMARK}**" in (tmp_path / "out" / "results.md").read_text()
