@@ -225,6 +225,13 @@ def run_live(
         raise ValueError(f"num_envs={num_envs}; expected at least 1")
     if vectorization not in ("async", "sync"):
         raise ValueError(f"vectorization={vectorization!r}; expected 'async' or 'sync'")
+    from rcnf_gym.data.wrong_task import WRONG_TASK
+
+    if any(j.anomaly == WRONG_TASK for j in jobs):
+        raise ValueError(
+            "wrong-task jobs swap the policy, not the env, so live evaluation cannot run them; "
+            "build them with `rcnf-gym build-benchmark --wrong-task` and evaluate that file"
+        )
     if not detectors:
         raise ValueError("no detectors given; expected at least one")
     if max_steps < 1:
