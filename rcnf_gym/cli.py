@@ -71,7 +71,7 @@ def _check_benchmark_file(out: str, split: str, kind: str) -> None:
 def _build_benchmark(args: argparse.Namespace) -> int:
     """Roll the experts under each anomaly on held-out init states: the LIBERO-Anomaly-10 file
     (--split val: the same anomalies on the validation init states, for tuning)."""
-    from rcnf_gym.data.benchmark import benchmark_jobs
+    from rcnf_gym.data.benchmark import LIBERO_ANOMALY_10, benchmark_jobs
     from rcnf_gym.data.collect import collect, parse_tasks
 
     if args.wrong_task:
@@ -82,10 +82,8 @@ def _build_benchmark(args: argparse.Namespace) -> int:
         jobs, kind = wrong_task_jobs(args.episodes, split=args.split), WRONG_TASK_BENCHMARK
         args.out = args.out or "data/libero_wrong_task.h5"
     else:
-        jobs, kind = (
-            benchmark_jobs(parse_tasks(args.tasks), args.episodes, split=args.split),
-            "LIBERO-Anomaly-10",
-        )
+        jobs = benchmark_jobs(parse_tasks(args.tasks), args.episodes, split=args.split)
+        kind = LIBERO_ANOMALY_10
         args.out = args.out or "data/libero_anomaly10.h5"
     _check_benchmark_file(args.out, args.split, kind)
     env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}

@@ -38,6 +38,8 @@ def task_anomalies(task: int) -> list[tuple[str, tuple]]:
 
 
 BENCHMARK_SPLITS = ("test", "val")
+LIBERO_ANOMALY_10 = "LIBERO-Anomaly-10"
+"""the ``benchmark`` attribute of a ``build-benchmark`` file"""
 
 
 def benchmark_jobs(tasks: Iterable[int], episodes: int = 10, split: str = "test") -> list[EpisodeJob]:
@@ -93,12 +95,12 @@ def jobs_split(jobs: Iterable[EpisodeJob], expected: str | None = None) -> str:
 
 
 def benchmark_kind(path: str | Path) -> str:
-    """What a benchmark file holds (its ``benchmark`` attribute): ``"LIBERO-Anomaly-10"`` or
+    """What a benchmark file holds (its ``benchmark`` attribute): :data:`LIBERO_ANOMALY_10` or
     :data:`~rcnf_gym.data.wrong_task.WRONG_TASK_BENCHMARK`."""
     import h5py
 
     with h5py.File(path, "r") as f:
-        return str(f.attrs.get("benchmark", "LIBERO-Anomaly-10"))
+        return str(f.attrs.get("benchmark", LIBERO_ANOMALY_10))
 
 
 def benchmark_split(path: str | Path) -> str:

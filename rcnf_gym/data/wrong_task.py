@@ -125,8 +125,9 @@ def run_wrong_task_episode(env, job: EpisodeJob) -> dict[str, Any]:
 
 
 def book_in_region(env, episode: dict[str, Any], where: str) -> bool:
-    """Whether the book's last recorded position lies in ``where``'s compartment box (LIBERO's ``In``)."""
-    box = env.unwrapped.region_boxes()[f"desk_caddy_1_{where}_contain_region"]
-    book = np.asarray(episode["object_poses"][-1][list(episode["object_names"]).index("black_book_1")][:3])
-    lo, hi = box[:3] - box[3:] - np.array([0.0, 0.0, 0.01]), box[:3] + box[3:]
-    return bool(np.all(book >= lo) and np.all(book <= hi))
+    """Whether the book's last recorded pose lies in ``where``'s compartment (LIBERO's ``In``)."""
+    from rcnf_gym.experts.drawer import in_region
+
+    last = dict(zip(episode["object_names"], episode["object_poses"][-1], strict=True))
+    info = {"regions": env.unwrapped.region_boxes(), "object_poses": last}
+    return in_region(info, "black_book_1", f"desk_caddy_1_{where}_contain_region")

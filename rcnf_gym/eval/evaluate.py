@@ -205,7 +205,7 @@ def evaluate(
         warmups[name] = detector_window(detector) - 1
         if is_rcnf(detector):
             ablations.append(name)
-    from rcnf_gym.data.benchmark import benchmark_kind, benchmark_split
+    from rcnf_gym.data.benchmark import LIBERO_ANOMALY_10, benchmark_kind, benchmark_split
 
     kind = benchmark_kind(benchmark)
     return write_evaluation(
@@ -214,5 +214,5 @@ def evaluate(
         out_dir,
         ablations,
         split=benchmark_split(benchmark),
-        benchmark=None if kind == "LIBERO-Anomaly-10" else kind,
+        benchmark=None if kind == LIBERO_ANOMALY_10 else kind,
     )

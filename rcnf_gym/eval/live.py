@@ -439,8 +439,9 @@ def evaluate_live(
     ``detectors``: checkpoint paths / run directories (as ``evaluate``), or name -> detector.
     ``jobs`` (default: ``benchmark_jobs(tasks, episodes, split)``, the ``build-benchmark`` job list) and
     the rest as :func:`run_live`. ``split`` (default ``"test"``) names the results' split; given
-    ``jobs``, it is read off their init states, and a ``split`` that disagrees is a ``ValueError``. Also writes ``live_episodes.json``: every episode's job, sub-env,
-    length, ``t_anomaly``, parameters and whether it was kept (and why not). Returns the results.
+    ``jobs``, it is read off their init states, and a ``split`` that disagrees is a ``ValueError``.
+    Also writes ``live_episodes.json``: every episode's job, sub-env, length, ``t_anomaly``,
+    parameters and whether it was kept (and why not). Returns the results.
     """
     from rcnf_gym.eval.evaluate import detector_name, is_rcnf, write_evaluation
 

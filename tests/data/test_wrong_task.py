@@ -78,7 +78,7 @@ def test_a_wrong_task_rollout_parts_at_transport_and_puts_the_book_in_the_wrong_
     # physically: the book ends in the front compartment, and the book task's own check says failure
     assert params["book_in_wrong_compartment"] is True
     assert attrs["success"] is False and not episode["is_success"][-1]
-    # up to the parting, the trajectory is the back-compartment expert's own on the same seed
+    # the paths part after the book is lifted, as the back-compartment expert lifts it too
     book = list(episode["object_names"]).index("black_book_1")
     book_heights = np.asarray(episode["object_poses"])[:, book, 2]
     assert book_heights[t] > book_heights[0] + 0.05  # the book was lifted before the paths parted
