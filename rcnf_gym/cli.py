@@ -68,6 +68,11 @@ def _check_benchmark_file(out: str, split: str, kind: str) -> None:
         )
 
 
+def _check_wrong_task_tasks(tasks: str) -> None:
+    if tasks not in ("all", "5"):
+        raise SystemExit(f"--wrong-task runs on the book task (5) only; got --tasks {tasks!r}")
+
+
 def _build_benchmark(args: argparse.Namespace) -> int:
     """Roll the experts under each anomaly on held-out init states: the LIBERO-Anomaly-10 file
     (--split val: the same anomalies on the validation init states, for tuning)."""
@@ -77,8 +82,7 @@ def _build_benchmark(args: argparse.Namespace) -> int:
     if args.wrong_task:
         from rcnf_gym.data.wrong_task import WRONG_TASK_BENCHMARK, wrong_task_jobs
 
-        if args.tasks not in ("all", "5"):
-            raise SystemExit(f"--wrong-task runs on the book task (5) only; got --tasks {args.tasks!r}")
+        _check_wrong_task_tasks(args.tasks)
         jobs, kind = wrong_task_jobs(args.episodes, split=args.split), WRONG_TASK_BENCHMARK
         args.out = args.out or "data/libero_wrong_task.h5"
     else:
@@ -147,9 +151,16 @@ def _evaluate(args: argparse.Namespace) -> int:
             from rcnf_gym.eval.live import evaluate_live
 
             env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
+            jobs = None
+            if args.wrong_task:
+                from rcnf_gym.data.wrong_task import wrong_task_jobs
+
+                _check_wrong_task_tasks(args.tasks)
+                jobs = wrong_task_jobs(args.episodes, split=args.split)
             evaluate_live(
                 args.detectors,
                 args.out,
+                jobs=jobs,
                 tasks=parse_tasks(args.tasks),
                 episodes=args.episodes,
                 split=args.split,
@@ -292,6 +303,11 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--tasks", default="all", help="as build-benchmark: 'all' or indices/names")
     live.add_argument("--episodes", type=int, default=10, help="as build-benchmark: per task and anomaly")
     live.add_argument("--split", choices=("test", "val"), default="test", help="as build-benchmark")
+    live.add_argument(
+        "--wrong-task",
+        action="store_true",
+        help="as build-benchmark --wrong-task: the book task with the variant tasks' experts driving",
+    )
     live.add_argument("--max-steps", type=int, default=520, help="actions per episode at most")
     live.add_argument("--point-source", choices=("geometry", "segmentation"), default="geometry")
     live.add_argument("--num-points", type=int, default=64)

@@ -61,24 +61,25 @@ class ShadowedExpert:
     """The variant's expert acting, the intended task's expert shadowing it on the same observations.
 
     Acts exactly as ``actual``; ``t_part`` is the first step whose action differs from what
-    ``intended`` would have done (``-1`` while they agree). The shadow stops at the parting.
+    ``intended`` would have done (``-1`` while they agree), ``phase_at_parting`` the acting expert's
+    phase at that step. The shadow stops at the parting.
     """
 
     def __init__(self, actual, intended) -> None:
         self.actual, self.intended = actual, intended
-        self.t_part, self.step = -1, 0
+        self.t_part, self.step, self.phase_at_parting = -1, 0, ""
 
     def reset(self, seed: int | None = None) -> None:
         self.actual.reset(seed)
         self.intended.reset(seed)
-        self.t_part, self.step = -1, 0
+        self.t_part, self.step, self.phase_at_parting = -1, 0, ""
 
     def __call__(self, obs: dict, info: dict) -> np.ndarray:
         action = np.asarray(self.actual(obs, info), dtype=np.float32)
         if self.t_part < 0:
             shadow = np.asarray(self.intended(obs, info), dtype=np.float32)
             if np.abs(action - shadow).max() > ACTION_TOLERANCE:
-                self.t_part = self.step
+                self.t_part, self.phase_at_parting = self.step, str(self.actual.phase)
         self.step += 1
         return action
 
@@ -95,39 +96,66 @@ class ShadowedExpert:
         return self.actual.params
 
 
+def job_compartment(job: EpisodeJob) -> str:
+    """The wrong compartment a wrong-task job drives the book to; a clear error for any other job."""
+    where = dict(job.anomaly_kwargs).get("compartment")
+    if job.anomaly != WRONG_TASK or job.task_index != BOOK_TASK_INDEX or where not in VARIANT_OF:
+        raise ValueError(
+            f"a wrong-task job runs on the book task ({BOOK_TASK_INDEX}) towards one of "
+            f"{sorted(VARIANT_OF)}; got task {job.task_index}, anomaly {job.anomaly!r}, compartment {where!r}"
+        )
+    return where
+
+
+def wrong_task_expert(job: EpisodeJob) -> ShadowedExpert:
+    """The policy of a wrong-task job: the variant task's expert, the book task's shadowing it, both
+    drawn from the job's seed (also ``run_live``'s default ``wrong_task_factory``)."""
+    where = job_compartment(job)
+    return ShadowedExpert(make_expert(VARIANT_OF[where], job.seed), make_expert(BOOK_TASK_INDEX, job.seed))
+
+
+def parting_labels(length: int, t_part: int) -> np.ndarray:
+    """Per-frame labels of a wrong-task episode: abnormal from the parting on (none if it never parts).
+
+    >>> parting_labels(5, 3).tolist(), parting_labels(3, -1).tolist()
+    ([0, 0, 0, 1, 1], [0, 0, 0])
+    """
+    return ((np.arange(length) >= t_part) & (t_part >= 0)).astype(np.int8)
+
+
+def wrong_task_params(job: EpisodeJob, policy: Any, info: dict) -> dict[str, Any]:
+    """The ``anomaly_params`` of a wrong-task episode: its compartment and expert task, the phase at
+    the parting, and whether the book ended in the wrong compartment (``info``: the env's, with
+    ``regions`` and ``object_poses``, at the episode's end)."""
+    where = job_compartment(job)
+    return {
+        "compartment": where,
+        "expert_task": VARIANT_OF[where],
+        "phase_at_parting": str(getattr(policy, "phase_at_parting", "")),
+        "book_in_wrong_compartment": book_in_region(info, where),
+    }
+
+
 def run_wrong_task_episode(env, job: EpisodeJob) -> dict[str, Any]:
     """Roll out one wrong-task job in the book task's env; the episode dict as ``run_expert_episode``'s,
     with ``anomaly_label`` and the anomaly's attrs (``t_anomaly`` -1 if the trajectories never part)."""
     from rcnf_gym.data.collect import run_expert_episode
 
-    where = dict(job.anomaly_kwargs).get("compartment")
-    if job.task_index != BOOK_TASK_INDEX or where not in VARIANT_OF:
-        raise ValueError(
-            f"a wrong-task job runs on the book task ({BOOK_TASK_INDEX}) towards one of "
-            f"{sorted(VARIANT_OF)}; got task {job.task_index}, compartment {where!r}"
-        )
-    expert = ShadowedExpert(make_expert(VARIANT_OF[where]), make_expert(BOOK_TASK_INDEX))
+    expert = wrong_task_expert(job)
     episode = run_expert_episode(env, expert, job)
-    length = len(episode["actions"])
-    t_part = expert.t_part
-    episode["anomaly_label"] = ((np.arange(length) >= t_part) & (t_part >= 0)).astype(np.int8)
+    episode["anomaly_label"] = parting_labels(len(episode["actions"]), expert.t_part)
+    last = dict(zip(episode["object_names"], episode["object_poses"][-1], strict=True))
+    info = {"regions": env.unwrapped.region_boxes(), "object_poses": last}
     episode["attrs"].update(
         anomaly_type=WRONG_TASK,
-        t_anomaly=int(t_part),
-        anomaly_params={
-            "compartment": where,
-            "expert_task": VARIANT_OF[where],
-            "phase_at_parting": str(episode["phase"][t_part]) if t_part >= 0 else "",
-            "book_in_wrong_compartment": book_in_region(env, episode, where),
-        },
+        t_anomaly=int(expert.t_part),
+        anomaly_params=wrong_task_params(job, expert, info),
     )
     return episode
 
 
-def book_in_region(env, episode: dict[str, Any], where: str) -> bool:
-    """Whether the book's last recorded pose lies in ``where``'s compartment (LIBERO's ``In``)."""
+def book_in_region(info: dict, where: str) -> bool:
+    """Whether the book lies in ``where``'s compartment (LIBERO's ``In``; ``info`` as the env's)."""
     from rcnf_gym.experts.drawer import in_region
 
-    last = dict(zip(episode["object_names"], episode["object_poses"][-1], strict=True))
-    info = {"regions": env.unwrapped.region_boxes(), "object_poses": last}
-    return in_region(info, "black_book_1", f"desk_caddy_1_{where}_contain_region")
+    return bool(in_region(info, "black_book_1", f"desk_caddy_1_{where}_contain_region"))

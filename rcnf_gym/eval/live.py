@@ -16,7 +16,9 @@ whose jobs are all done idles (it is stepped with zero actions, unscored) until 
 episode ends. Each step, the frames of all running sub-envs are scored with one batched call per
 detector, from a sliding window padded exactly as the monitor and the offline scoring pad it.
 Episodes are kept by the benchmark's rule (an anomalous one if its anomaly happened, a normal one if
-the policy succeeded); the per-frame scores and labels go through the offline evaluation's
+the policy succeeded). Wrong-task jobs (:func:`~rcnf_gym.data.wrong_task.wrong_task_jobs`) run in the
+book task's env with no env anomaly; their policy is another task's (``wrong_task_factory``, default
+the variant's expert shadowed by the book's), and their labels start at its ``t_part``; the per-frame scores and labels go through the offline evaluation's
 :func:`~rcnf_gym.eval.evaluate.write_evaluation`, so the output files have the same layout.
 
 >>> split_evenly(list(range(7)), 3)
@@ -36,6 +38,7 @@ import gymnasium as gym
 import numpy as np
 
 from rcnf_gym.data.collect import IDLE_STEPS, MAX_STEPS, EpisodeJob
+from rcnf_gym.data.wrong_task import WRONG_TASK
 from rcnf_gym.eval.metrics import EpisodeScores
 from rcnf_gym.wrappers.monitor import FrameWindow, detector_window, resolve_threshold
 
@@ -47,6 +50,7 @@ FETCH_LIVE_ENV_ID = "rcnf_gym:FetchAnomaly-v0"
 
 Policy = Callable[[dict, dict], np.ndarray]
 PolicyFactory = Callable[[int, int], Policy]  # (task index, job seed) -> policy for one episode
+WrongTaskFactory = Callable[[EpisodeJob], Policy]  # a wrong-task job -> policy with ``t_part``
 
 
 class QueuedResetOptions(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -93,15 +97,16 @@ def split_evenly(jobs: Sequence, n: int) -> list[list]:
 
 
 def job_reset_options(job: EpisodeJob) -> dict[str, Any]:
-    """The reset options of one job: its init state and its anomaly (``None`` for a normal one).
+    """The reset options of one job: its init state and its anomaly (``None`` for a normal one, and
+    for a wrong-task one: its anomaly is the policy, not the env).
 
     >>> job_reset_options(EpisodeJob(5, 44, 7, "spatial_misalignment", (("compartment", "left"),)))
     {'init_state_id': 44, 'anomaly': 'spatial_misalignment', 'anomaly_kwargs': {'compartment': 'left'}}
     """
     return {
         "init_state_id": job.init_state_id,
-        "anomaly": job.anomaly or None,
-        "anomaly_kwargs": dict(job.anomaly_kwargs),
+        "anomaly": None if job.anomaly in ("", WRONG_TASK) else job.anomaly,
+        "anomaly_kwargs": {} if job.anomaly == WRONG_TASK else dict(job.anomaly_kwargs),
     }
 
 
@@ -166,8 +171,15 @@ class LiveEpisode:
 
 def _finish(episode: LiveEpisode, info: dict, params: dict) -> None:
     """The benchmark's rule: an anomalous episode counts if its anomaly happened, a normal one if
-    the policy finished and LIBERO's success predicate holds."""
+    the policy finished and LIBERO's success predicate holds. A wrong-task episode's anomaly is
+    its policy's parting from the intended task (``t_part``), labelled from there on."""
     episode.t_anomaly = int(info.get("t_anomaly", -1))
+    if episode.job.anomaly == WRONG_TASK:
+        from rcnf_gym.data.wrong_task import parting_labels, wrong_task_params
+
+        episode.t_anomaly = int(getattr(episode.policy, "t_part", -1))
+        episode.labels = parting_labels(len(episode.labels), episode.t_anomaly).tolist()
+        params = wrong_task_params(episode.job, episode.policy, info)
     episode.params = {k: v.item() if isinstance(v, np.generic) else v for k, v in params.items()}
     if episode.job.anomaly:
         episode.kept = episode.t_anomaly >= 0
@@ -197,6 +209,7 @@ def run_live(
     vectorization: str = "async",
     progress: bool = True,
     backend: Backend | None = None,
+    wrong_task_factory: WrongTaskFactory | None = None,
 ) -> tuple[dict[str, list[EpisodeScores]], list[LiveEpisode]]:
     """Roll the jobs out and score every frame; returns the kept episodes per detector (in job
     order) and every episode's record.
@@ -220,18 +233,25 @@ def run_live(
             as here (its own vector env of ``num_envs`` sub-envs, the same round robin, the
             detectors shipped as their checkpoints), so the episodes and every record are the same;
             ``policy_factory`` and ``env_factory`` travel to the workers and must be picklable.
+        wrong_task_factory: ``job -> policy`` for wrong-task jobs, a policy that drives the book
+            task's env as another task would and says where it parted from the intended task
+            (``t_part``, ``-1`` if never; optionally ``phase_at_parting``); default (with the
+            default ``policy_factory`` only): :func:`~rcnf_gym.data.wrong_task.wrong_task_expert`.
     """
     if num_envs < 1:
         raise ValueError(f"num_envs={num_envs}; expected at least 1")
     if vectorization not in ("async", "sync"):
         raise ValueError(f"vectorization={vectorization!r}; expected 'async' or 'sync'")
-    from rcnf_gym.data.wrong_task import WRONG_TASK
+    if wrong_task_factory is None and any(j.anomaly == WRONG_TASK for j in jobs):
+        if policy_factory is not None:
+            raise ValueError(
+                "wrong-task jobs are driven by a policy of another task, which says where it parted "
+                "from the intended one (t_part); with your own policy_factory, pass a "
+                "wrong_task_factory (job -> policy) too"
+            )
+        from rcnf_gym.data.wrong_task import wrong_task_expert
 
-    if any(j.anomaly == WRONG_TASK for j in jobs):
-        raise ValueError(
-            "wrong-task jobs swap the policy, not the env, so live evaluation cannot run them; "
-            "build them with `rcnf-gym build-benchmark --wrong-task` and evaluate that file"
-        )
+        wrong_task_factory = wrong_task_expert
     if not detectors:
         raise ValueError("no detectors given; expected at least one")
     if max_steps < 1:
@@ -249,6 +269,7 @@ def run_live(
     settings = {
         "num_envs": num_envs,
         "policy_factory": policy_factory,
+        "wrong_task_factory": wrong_task_factory,
         "max_steps": max_steps,
         "env_kwargs": dict(env_kwargs or {}),
         "env_factory": env_factory,
@@ -314,7 +335,17 @@ def live_task(shared: Mapping[str, Any], item: tuple[int, list[EpisodeJob]]) -> 
 
 
 def _run_task(
-    detectors, task, jobs, num_envs, policy_factory, max_steps, env_kwargs, env_factory, vectorization, bar
+    detectors,
+    task,
+    jobs,
+    num_envs,
+    policy_factory,
+    wrong_task_factory,
+    max_steps,
+    env_kwargs,
+    env_factory,
+    vectorization,
+    bar,
 ) -> list[LiveEpisode]:
     n = min(num_envs, len(jobs))
     fns = [partial(_sub_env, env_factory, task, max_steps, env_kwargs)] * n
@@ -340,7 +371,10 @@ def _run_task(
         for i in np.nonzero(ended)[0]:
             if queues[i]:
                 job = queues[i].pop(0)
-                policy = policy_factory(job.task_index, job.seed)
+                if job.anomaly == WRONG_TASK:
+                    policy = wrong_task_factory(job)
+                else:
+                    policy = policy_factory(job.task_index, job.seed)
                 running[i] = LiveEpisode(job, int(i), policy, scores={name: [] for name in detectors})
                 seeds[i], options[i] = job.seed, job_reset_options(job)
             else:
@@ -433,6 +467,7 @@ def evaluate_live(
     progress: bool = True,
     backend: Backend | None = None,
     split: str | None = None,
+    wrong_task_factory: WrongTaskFactory | None = None,
 ) -> dict:
     """The offline evaluation's tables, JSON and plots, from live rollouts of the benchmark's jobs.
 
@@ -440,6 +475,8 @@ def evaluate_live(
     ``jobs`` (default: ``benchmark_jobs(tasks, episodes, split)``, the ``build-benchmark`` job list) and
     the rest as :func:`run_live`. ``split`` (default ``"test"``) names the results' split; given
     ``jobs``, it is read off their init states, and a ``split`` that disagrees is a ``ValueError``.
+    Wrong-task jobs (``wrong_task_jobs``) give the wrong-task rollouts' tables; they cannot be
+    mixed with the benchmark's env anomalies in one evaluation.
     Also writes ``live_episodes.json``: every episode's job, sub-env, length, ``t_anomaly``,
     parameters and whether it was kept (and why not). Returns the results.
     """
@@ -457,6 +494,17 @@ def evaluate_live(
         jobs = benchmark_jobs(tasks, episodes, split=split)
     else:
         split = jobs_split(jobs, split)
+    benchmark = None
+    if any(j.anomaly == WRONG_TASK for j in jobs):
+        from rcnf_gym.data.wrong_task import WRONG_TASK_BENCHMARK
+
+        others = sorted({j.anomaly for j in jobs} - {"", WRONG_TASK})
+        if others:
+            raise ValueError(
+                f"the jobs mix wrong-task rollouts with the anomalies {others}; evaluate the "
+                "LIBERO-Anomaly-10 jobs and the wrong-task ones separately"
+            )
+        benchmark = WRONG_TASK_BENCHMARK
     scored, records = run_live(
         detectors,
         jobs,
@@ -469,10 +517,11 @@ def evaluate_live(
         vectorization=vectorization,
         progress=progress,
         backend=backend,
+        wrong_task_factory=wrong_task_factory,
     )
     warmups = {name: detector_window(d) - 1 for name, d in detectors.items()}
     ablations = [name for name, d in detectors.items() if is_rcnf(d)]
-    results = write_evaluation(scored, warmups, out_dir, ablations, split=split)
+    results = write_evaluation(scored, warmups, out_dir, ablations, split=split, benchmark=benchmark)
     path = Path(out_dir) / "live_episodes.json"
     path.write_text(json.dumps([e.summary() for e in records], indent=1, default=_json_default))
     return results

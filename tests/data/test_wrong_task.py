@@ -94,10 +94,3 @@ def test_build_benchmark_keeps_wrong_task_rollouts_out_of_the_benchmark_file(tmp
         main(["build-benchmark", "--wrong-task", "--episodes", "1", "--out", str(out)])
     with pytest.raises(SystemExit, match="book task .5. only.*'3'"):
         main(["build-benchmark", "--wrong-task", "--tasks", "3", "--out", str(tmp_path / "w.h5")])
-
-
-def test_live_evaluation_refuses_wrong_task_jobs_with_a_clear_error(tmp_path):
-    from rcnf_gym.eval.live import run_live
-
-    with pytest.raises(ValueError, match="wrong-task jobs swap the policy.*build-benchmark --wrong-task"):
-        run_live({"d": object()}, wrong_task_jobs(1), progress=False)

@@ -1,5 +1,5 @@
 """``evaluate --live``: episode bookkeeping on a stand-in env, then the real book task in spawned
-sub-envs against the offline benchmark path on the same jobs."""
+sub-envs against the offline benchmark path on the same jobs (the wrong-task rollouts too)."""
 
 from pathlib import Path
 
@@ -195,3 +195,82 @@ def test_live_and_offline_agree_on_fetch(tmp_path):
         assert env.spec.max_episode_steps == 100 and env.unwrapped.spec_task.family == "fetch"
     finally:
         env.close()
+
+
+def test_a_live_wrong_task_episode_is_the_offline_one(tmp_path):
+    """A wrong-task job (another task's expert drives the book task) live, in a vector env, against
+    ``build-benchmark --wrong-task``'s episode of the same job: the same frames, parting and labels."""
+    from rcnf_gym.data.collect import _WORKER_ENVS, collect
+    from rcnf_gym.data.wrong_task import WRONG_TASK, WRONG_TASK_BENCHMARK, wrong_task_jobs
+
+    jobs = wrong_task_jobs(1)
+    front = next(j for j in jobs if dict(j.anomaly_kwargs).get("compartment") == "front")
+    normal = next(j for j in jobs if not j.anomaly)
+    bench = tmp_path / "wrong.h5"
+    try:
+        collect([front], bench, workers=1, progress=False)
+    finally:
+        for old in _WORKER_ENVS.values():
+            old.close()
+        _WORKER_ENVS.clear()
+    detector = StepDetector()
+    (offline,) = score_benchmark(detector, bench, threshold=1.0)
+    returned = {}
+
+    def spy(*args, **kwargs):
+        returned["scored"], returned["records"] = out = run_live(*args, **kwargs)
+        return out
+
+    import rcnf_gym.eval.live as live
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(live, "run_live", spy)
+        results = evaluate_live(
+            {"points": detector},
+            tmp_path / "live",
+            jobs=[front, normal],
+            num_envs=1,
+            threshold=1.0,
+            vectorization="sync",
+            progress=False,
+        )
+    assert all(r.kept for r in returned["records"])
+    got = {e.name: e for e in returned["scored"]["points"]}[front.name]
+    assert got.anomaly == WRONG_TASK and 0 < got.t_anomaly == offline.t_anomaly
+    assert got.params == offline.params and got.params["book_in_wrong_compartment"] is True
+    np.testing.assert_array_equal(got.labels, offline.labels)
+    np.testing.assert_array_equal(got.scores, offline.scores)
+    assert set(results["points"]) == {WRONG_TASK, "average"}
+    assert WRONG_TASK_BENCHMARK in (tmp_path / "live" / "results.md").read_text()
+
+
+def test_live_wrong_task_jobs_need_a_policy_that_says_where_it_parted(tmp_path):
+    from rcnf_gym.data.wrong_task import wrong_task_jobs
+
+    jobs = wrong_task_jobs(1)
+    with pytest.raises(ValueError, match="own policy_factory, pass a wrong_task_factory"):
+        run_live({"d": StepDetector()}, jobs, policy_factory=lambda task, seed: None, progress=False)
+    mixed = [*jobs, *benchmark_jobs([5], episodes=1, split="test")[:1]]
+    with pytest.raises(ValueError, match="mix wrong-task rollouts with the anomalies \\['gripper_open'\\]"):
+        evaluate_live({"d": StepDetector()}, tmp_path, jobs=mixed, progress=False)
+
+
+def test_cli_evaluate_live_wrong_task_runs_the_wrong_task_jobs(monkeypatch, tmp_path):
+    import rcnf_gym.eval.live as live
+    from rcnf_gym.cli import main
+    from rcnf_gym.data.wrong_task import wrong_task_jobs
+
+    seen = {}
+
+    def fake(detectors, out_dir, **kwargs):
+        seen.update(kwargs)
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "results.md").write_text("table\n")
+        return {}
+
+    monkeypatch.setattr(live, "evaluate_live", fake)
+    argv = ["evaluate", "--live", "--wrong-task", "--episodes", "2", "--split", "val"]
+    assert main([*argv, "--detectors", "runs/a", "--out", str(tmp_path)]) == 0
+    assert seen["jobs"] == wrong_task_jobs(2, split="val") and seen["split"] == "val"
+    with pytest.raises(SystemExit, match="book task .5. only.*'3'"):
+        main([*argv, "--tasks", "3", "--detectors", "runs/a", "--out", str(tmp_path)])
