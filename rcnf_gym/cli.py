@@ -350,9 +350,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one subcommand; errors propagate (the Python entry point, what tests call)."""
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 
 
+USER_ERRORS = (FileNotFoundError, ValueError, KeyError)
+"""what bad input raises (a missing or corrupt file, a wrong value or shape, an unknown task)"""
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    """The ``rcnf-gym`` console command: :func:`main`, with bad input reported as one line
+    ``rcnf-gym: error: ...`` and exit status 2 instead of a traceback (``RCNF_GYM_TRACEBACK=1``
+    shows it). Bugs still raise.
+
+    >>> run(["evaluate", "--benchmark", "no-such.h5", "--detectors", "no-such-run"])
+    2
+    """
+    import os
+
+    try:
+        return main(argv)
+    except USER_ERRORS as err:
+        if os.environ.get("RCNF_GYM_TRACEBACK"):
+            raise
+        message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        print(f"rcnf-gym: error: {message}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())
