@@ -16,9 +16,10 @@ whose jobs are all done idles (it is stepped with zero actions, unscored) until 
 episode ends. Each step, the frames of all running sub-envs are scored with one batched call per
 detector, from a sliding window padded exactly as the monitor and the offline scoring pad it.
 Episodes are kept by the benchmark's rule (an anomalous one if its anomaly happened, a normal one if
-the policy succeeded). Wrong-task jobs (:func:`~rcnf_gym.data.wrong_task.wrong_task_jobs`) run in the
-book task's env with no env anomaly; their policy is another task's (``wrong_task_factory``, default
-the variant's expert shadowed by the book's), and their labels start at its ``t_part``; the per-frame scores and labels go through the offline evaluation's
+the policy succeeded). Wrong-task jobs (:func:`~rcnf_gym.data.wrong_task.wrong_task_jobs`) run in
+the book task's env with no env anomaly; their policy is another task's (``wrong_task_factory``,
+default: the variant's expert shadowed by the book's), and their labels start at its ``t_part``.
+The per-frame scores and labels go through the offline evaluation's
 :func:`~rcnf_gym.eval.evaluate.write_evaluation`, so the output files have the same layout.
 
 >>> split_evenly(list(range(7)), 3)
@@ -38,7 +39,13 @@ import gymnasium as gym
 import numpy as np
 
 from rcnf_gym.data.collect import IDLE_STEPS, MAX_STEPS, EpisodeJob
-from rcnf_gym.data.wrong_task import WRONG_TASK
+from rcnf_gym.data.wrong_task import (
+    WRONG_TASK,
+    WRONG_TASK_BENCHMARK,
+    parting_labels,
+    wrong_task_expert,
+    wrong_task_params,
+)
 from rcnf_gym.eval.metrics import EpisodeScores
 from rcnf_gym.wrappers.monitor import FrameWindow, detector_window, resolve_threshold
 
@@ -175,8 +182,6 @@ def _finish(episode: LiveEpisode, info: dict, params: dict) -> None:
     its policy's parting from the intended task (``t_part``), labelled from there on."""
     episode.t_anomaly = int(info.get("t_anomaly", -1))
     if episode.job.anomaly == WRONG_TASK:
-        from rcnf_gym.data.wrong_task import parting_labels, wrong_task_params
-
         episode.t_anomaly = int(getattr(episode.policy, "t_part", -1))
         episode.labels = parting_labels(len(episode.labels), episode.t_anomaly).tolist()
         params = wrong_task_params(episode.job, episode.policy, info)
@@ -249,8 +254,6 @@ def run_live(
                 "from the intended one (t_part); with your own policy_factory, pass a "
                 "wrong_task_factory (job -> policy) too"
             )
-        from rcnf_gym.data.wrong_task import wrong_task_expert
-
         wrong_task_factory = wrong_task_expert
     if not detectors:
         raise ValueError("no detectors given; expected at least one")
@@ -496,8 +499,6 @@ def evaluate_live(
         split = jobs_split(jobs, split)
     benchmark = None
     if any(j.anomaly == WRONG_TASK for j in jobs):
-        from rcnf_gym.data.wrong_task import WRONG_TASK_BENCHMARK
-
         others = sorted({j.anomaly for j in jobs} - {"", WRONG_TASK})
         if others:
             raise ValueError(
