@@ -180,11 +180,12 @@ def _finish(episode: LiveEpisode, info: dict, params: dict) -> None:
     """The benchmark's rule: an anomalous episode counts if its anomaly happened, a normal one if
     the policy finished and LIBERO's success predicate holds. A wrong-task episode's anomaly is
     its policy's parting from the intended task (``t_part``), labelled from there on."""
-    episode.t_anomaly = int(info.get("t_anomaly", -1))
     if episode.job.anomaly == WRONG_TASK:
         episode.t_anomaly = int(getattr(episode.policy, "t_part", -1))
         episode.labels = parting_labels(len(episode.labels), episode.t_anomaly).tolist()
         params = wrong_task_params(episode.job, episode.policy, info)
+    else:
+        episode.t_anomaly = int(info.get("t_anomaly", -1))
     episode.params = {k: v.item() if isinstance(v, np.generic) else v for k, v in params.items()}
     if episode.job.anomaly:
         episode.kept = episode.t_anomaly >= 0
