@@ -8,7 +8,9 @@ average pool over points and a GRU over time:
   with the frame's centroid and log radius.
 
 Both streams' tokens (plus learned token embeddings) go through a Transformer encoder = the memory.
-(The MLP's second layer is applied after the pool: it is linear, so this is the same function, cheaper.)
+(The MLP's second layer is applied after the pool: it is linear, so this is the same function, cheaper.
+The first layer and the pool are :func:`~rcnf_gym.detectors.rcnf.point_pool.pooled_relu_linear`,
+whose backward pass runs in cache-sized chunks.)
 Query: one token per window frame, ``Linear(robot state) + frame embedding``, modulated by FiLM of the
 task embedding ``tau``. Cross-attention(query, memory) -> a mix over tokens -> per point scale and
 shift of the other half, with ``log gamma = scale_bound * tanh(.)`` (positive, bounded).
@@ -22,6 +24,7 @@ from torch import nn
 
 from rcnf_gym.detectors.rcnf.blocks import Block, MultiStreamGRU, _lin
 from rcnf_gym.detectors.rcnf.config import RCNFConfig
+from rcnf_gym.detectors.rcnf.point_pool import pooled_relu_linear
 
 
 class RCPQNet(nn.Module):
@@ -60,10 +63,12 @@ class RCPQNet(nn.Module):
         radius = (rel.square().mean(dim=(2, 3), keepdim=True) + 1e-6).sqrt()
         feats = []
         if self.shape_in is not None:
-            feats.append(_lin(self.shape_out, F.relu(_lin(self.shape_in, rel / radius)).mean(dim=2)))
+            pooled = pooled_relu_linear(rel / radius, self.shape_in.weight, self.shape_in.bias)
+            feats.append(_lin(self.shape_out, pooled))
         if self.pos_in is not None:
-            frame = F.linear(torch.cat([centre, radius.log()], dim=-1), self.pos_frame.weight)
-            feats.append(_lin(self.pos_out, F.relu(_lin(self.pos_in, xb) + frame).mean(dim=2)))
+            frame = F.linear(torch.cat([centre, radius.log()], dim=-1), self.pos_frame.weight).squeeze(2)
+            pooled = pooled_relu_linear(xb, self.pos_in.weight, self.pos_in.bias, frame)
+            feats.append(_lin(self.pos_out, pooled))
         h = self.gru(torch.cat(feats, dim=-1))  # (B, T_b, S * H), stream i in block i
         tokens = torch.cat(h.chunk(self.n_streams, dim=-1), dim=1) + self.memory_embed
         for block in self.encoder:

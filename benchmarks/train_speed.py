@@ -1,0 +1,179 @@
+"""RC-NF training speed and autograd memory: the chunked per-point layer against plain autograd.
+
+One training step is what ``rcnf-gym train`` does per batch: forward, backward, gradient clipping
+and an Adam step at batch 256. For each width, the two ways of computing RCPQNet's per-point layer
+(:mod:`rcnf_gym.detectors.rcnf.point_pool`) train the same model in alternating blocks of steps, so
+that load from other processes hits both alike; the ratio is the figure to read. Memory is the size
+of the tensors autograd keeps for the backward pass of one step (deduplicated by storage), which
+does not depend on the machine.
+
+    python benchmarks/train_speed.py --data data/libero10_demos.h5 --tasks 0 [--hidden 32 64 128]
+    python benchmarks/train_speed.py   # random windows of the default shape, no data needed
+
+Writes benchmarks/results/train_speed.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+OUT = Path(__file__).parent / "results"
+
+
+def _windows(data: str | None, tasks: list[str] | None, stride: int) -> Any:
+    """The training windows of ``data``, or 2048 random windows of the default shape."""
+    from rcnf_gym.data.windows import DEFAULT_NUM_POINTS, DEFAULT_WINDOW, ArrayWindowDataset
+
+    if data is not None:
+        from rcnf_gym.data.demos import open_window_splits
+        from rcnf_gym.detectors.rcnf.cli import task_names
+
+        names = task_names(",".join(tasks)) if tasks else None
+        return open_window_splits(data, stride=stride, tasks=names)["train"]
+    rng = np.random.default_rng(0)
+    n = 2048
+    return ArrayWindowDataset(
+        points=rng.uniform(-1, 1, (n, DEFAULT_WINDOW, DEFAULT_NUM_POINTS, 2)).astype(np.float32),
+        robot_state=rng.normal(size=(n, DEFAULT_WINDOW, 16)).astype(np.float32),
+        task=[f"task_{i % 10}" for i in range(n)],
+    )
+
+
+def _saved_bytes(step) -> int:
+    """Bytes of the distinct storages autograd saves for backward during ``step()``."""
+    import torch
+
+    seen: dict[int, int] = {}
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        storage = t.untyped_storage()
+        seen[storage.data_ptr()] = storage.nbytes()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        step()
+    return sum(seen.values())
+
+
+def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) -> dict[str, Any]:
+    import torch
+
+    from rcnf_gym.data.windows import to_batch
+    from rcnf_gym.detectors.rcnf.detector import RCNFDetector
+    from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
+    from rcnf_gym.detectors.rcnf.inputs import StateNorm
+    from rcnf_gym.detectors.rcnf.point_pool import plain_autograd
+
+    num_points = len(train[0]["points"][0])
+    det = RCNFDetector(hidden=hidden, num_points=num_points)
+    vocab = TaskVocabulary.build(
+        train.tasks, getattr(train, "prompts", None), det.config.window, det.config.radius
+    )
+    det.build(vocab, StateNorm.fit(train), seed=0)
+    model = det.model.train()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    rng = np.random.default_rng(0)
+    batches = [
+        det.inputs(to_batch(train, np.sort(rng.choice(len(train), batch_size, replace=False))))
+        for _ in range(4)
+    ]
+
+    def step(i: int = 0) -> None:
+        loss = model.nll(*batches[i % len(batches)]).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+        opt.step()
+
+    def plain_step(i: int = 0) -> None:
+        with plain_autograd():
+            step(i)
+
+    fns = {"chunked": step, "plain": plain_step}
+    for fn in fns.values():  # warm-up (ActNorm initialisation on the first)
+        fn()
+    spent = dict.fromkeys(fns, 0.0)
+    for start in range(0, steps, block):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            for i in range(start, min(start + block, steps)):
+                fn(i)
+            spent[name] += time.perf_counter() - t0
+    row: dict[str, Any] = {"hidden": hidden, "batch_size": batch_size, "steps": steps}
+    for name, fn in fns.items():
+        row[f"{name}_s_per_step"] = spent[name] / steps
+        row[f"{name}_saved_mb"] = _saved_bytes(fn) / 2**20
+    row["speedup"] = row["plain_s_per_step"] / row["chunked_s_per_step"]
+    row["epoch_s_chunked"] = row["chunked_s_per_step"] * len(train) / batch_size
+    row["epoch_s_plain"] = row["plain_s_per_step"] * len(train) / batch_size
+    print(
+        f"hidden {hidden}: {row['chunked_s_per_step']:.2f} s/step chunked, {row['plain_s_per_step']:.2f} "
+        f"plain ({row['speedup']:.2f}x); saved {row['chunked_saved_mb']:.0f} MB against "
+        f"{row['plain_saved_mb']:.0f} MB",
+        file=sys.stderr,
+        flush=True,
+    )
+    return row
+
+
+def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
+    lines = [
+        f"# RC-NF training step: chunked per-point layer against plain autograd\n\n"
+        f"{meta['windows']} training windows ({meta['source']}), batch {rows[0]['batch_size']}, "
+        f"{meta['threads']} torch thread(s), {rows[0]['steps']} timed steps per way in alternating blocks.\n",
+        "| hidden | s/step chunked | s/step plain | speedup | epoch s chunked | epoch s plain "
+        "| autograd MB chunked | autograd MB plain |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['hidden']} | {r['chunked_s_per_step']:.2f} | {r['plain_s_per_step']:.2f} | "
+            f"{r['speedup']:.2f}x | {r['epoch_s_chunked']:.0f} | {r['epoch_s_plain']:.0f} | "
+            f"{r['chunked_saved_mb']:.0f} | {r['plain_saved_mb']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--data", help="demonstrations file (default: random windows)")
+    parser.add_argument("--tasks", nargs="*", help="task indices or names to take windows from")
+    parser.add_argument("--stride", type=int, default=3)
+    parser.add_argument("--hidden", type=int, nargs="+", default=[32, 64, 128])
+    parser.add_argument("--steps", type=int, default=8, help="timed steps per way and width")
+    parser.add_argument("--block", type=int, default=2, help="steps per alternating block")
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (training runs on 1)")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    train = _windows(args.data, args.tasks, args.stride)
+    rows = [width_row(train, h, args.steps, args.block, args.batch_size) for h in args.hidden]
+    meta = {
+        "windows": len(train),
+        "source": args.data or "random",
+        "tasks": args.tasks,
+        "stride": args.stride,
+        "threads": args.threads,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "train_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    text = markdown(rows, meta)
+    (args.out / "train_speed.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

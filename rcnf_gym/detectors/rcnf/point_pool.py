@@ -1,0 +1,119 @@
+"""RCPQNet's per-point layer, ``mean_n relu(W x_n + b + f)``, with a backward that fits in cache.
+
+Every flow step runs this twice (one per branch) on ``(frames, N points, 2)`` inputs with a hidden
+width ``H``. Written as ``F.linear -> relu -> mean``, autograd keeps the ``(frames, N, H)``
+activation of every call for the backward pass and runs matmuls with an inner size of 2, which CPU
+BLAS does badly: on one CPU core that was most of an RC-NF training step. :func:`pooled_relu_linear`
+computes the same function in chunks of frames small enough to stay in cache, keeps only the inputs,
+and recomputes each chunk's activation in the backward pass (``benchmarks/train_speed.py`` measures
+the gain). Without gradients, or on a GPU, it is the plain expression.
+
+>>> import torch
+>>> x, w, b = torch.randn(3, 5, 2), torch.randn(4, 2), torch.randn(4)
+>>> torch.allclose(pooled_relu_linear(x, w, b), torch.relu(x @ w.T + b).mean(1))
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+
+CHUNK_ELEMENTS = 1 << 17
+"""Activation elements (frames x points x H) per chunk: 512 KB of float32, a core's L2 cache here."""
+
+_chunked = True
+
+
+@contextmanager
+def plain_autograd() -> Iterator[None]:
+    """Within it, :func:`pooled_relu_linear` is the plain autograd expression (to compare against).
+
+    >>> with plain_autograd():
+    ...     pass
+    """
+    global _chunked
+    before, _chunked = _chunked, False
+    try:
+        yield
+    finally:
+        _chunked = before
+
+
+def _plain(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: torch.Tensor | None
+) -> torch.Tensor:
+    pre = F.linear(x, weight, bias)
+    return F.relu(pre if frame is None else pre + frame.unsqueeze(-2)).mean(dim=-2)
+
+
+def _activation(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: torch.Tensor | None
+) -> torch.Tensor:
+    """``relu(x W^T + b + f)`` of one chunk, ``(c, N, H)``, computed in place."""
+    c, n, _ = x.shape
+    pre = torch.addmm(bias, x.reshape(c * n, -1), weight.t()).view(c, n, -1)
+    if frame is not None:
+        pre += frame.unsqueeze(1)
+    return pre.clamp_(min=0)
+
+
+class _PooledReluLinear(torch.autograd.Function):
+    @staticmethod
+    def forward(
+        ctx: Any, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: Any
+    ) -> torch.Tensor:
+        chunk = max(1, CHUNK_ELEMENTS // (x.shape[1] * weight.shape[0]))
+        out = x.new_empty(x.shape[0], weight.shape[0])
+        for i in range(0, x.shape[0], chunk):
+            f = None if frame is None else frame[i : i + chunk]
+            out[i : i + chunk] = _activation(x[i : i + chunk], weight, bias, f).mean(dim=1)
+        ctx.save_for_backward(x, weight, bias, frame)
+        ctx.chunk = chunk
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        x, weight, bias, frame = ctx.saved_tensors
+        n, hidden = x.shape[1], weight.shape[0]
+        need_x = ctx.needs_input_grad[0]
+        grad_x = torch.empty_like(x) if need_x else None
+        grad_wt = x.new_zeros(x.shape[2], hidden)  # W's gradient, transposed: the fast matmul layout
+        grad_frame = x.new_empty(x.shape[0], hidden)
+        grad_out = grad_out / n
+        for i in range(0, x.shape[0], ctx.chunk):
+            xc = x[i : i + ctx.chunk]
+            f = None if frame is None else frame[i : i + ctx.chunk]
+            # relu' is the sign of the clamped activation; times the pooled gradient = d loss / d pre
+            grad_pre = _activation(xc, weight, bias, f).sign_().mul_(grad_out[i : i + ctx.chunk].unsqueeze(1))
+            grad_frame[i : i + ctx.chunk] = grad_pre.sum(dim=1)
+            flat = grad_pre.view(-1, hidden)
+            grad_wt.addmm_(xc.reshape(-1, x.shape[2]).t(), flat)
+            if grad_x is not None:
+                # (W^T g^T)^T: the same product, 3x faster than g W with its inner size H and outer 2
+                grad_x[i : i + ctx.chunk] = (weight.t() @ flat.t()).t().reshape(xc.shape)
+        return grad_x, grad_wt.t(), grad_frame.sum(dim=0), grad_frame if frame is not None else None
+
+
+def pooled_relu_linear(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``relu(x W^T + b + f).mean(over points)``: ``x (..., N, D)``, ``frame (..., H)`` -> ``(..., H)``.
+
+    ``frame`` is a per-frame term added to every point's pre-activation (the positional branch's
+    centroid and radius); ``None`` adds nothing.
+    """
+    grad = torch.is_grad_enabled() and any(
+        t is not None and t.requires_grad for t in (x, weight, bias, frame)
+    )
+    if not (grad and _chunked) or x.device.type != "cpu" or torch.jit.is_tracing():
+        return _plain(x, weight, bias, frame)
+    lead = x.shape[:-2]
+    flat_x = x.reshape(-1, *x.shape[-2:]).contiguous()
+    flat_f = None if frame is None else frame.reshape(-1, frame.shape[-1]).contiguous()
+    out = _PooledReluLinear.apply(flat_x, weight, bias, flat_f)
+    return out.view(*lead, weight.shape[0])
