@@ -18,11 +18,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from timing import time_blocks  # benchmarks/timing.py, beside this script
 
 OUT = Path(__file__).parent / "results"
 
@@ -99,16 +99,10 @@ def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) 
     fns = {"chunked": step, "plain": plain_step}
     for fn in fns.values():  # warm-up (ActNorm initialisation on the first)
         fn()
-    spent = dict.fromkeys(fns, 0.0)
-    for start in range(0, steps, block):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            for i in range(start, min(start + block, steps)):
-                fn(i)
-            spent[name] += time.perf_counter() - t0
+    per_step = time_blocks(fns, np.arange(steps), block)
     row: dict[str, Any] = {"hidden": hidden, "batch_size": batch_size, "steps": steps}
     for name, fn in fns.items():
-        row[f"{name}_s_per_step"] = spent[name] / steps
+        row[f"{name}_s_per_step"] = per_step[name]
         row[f"{name}_saved_mb"] = _saved_bytes(fn) / 2**20
     row["speedup"] = row["plain_s_per_step"] / row["chunked_s_per_step"]
     row["epoch_s_chunked"] = row["chunked_s_per_step"] * len(train) / batch_size
