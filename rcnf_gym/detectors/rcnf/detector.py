@@ -2,8 +2,11 @@
 
 The score of a window is its negative log-likelihood under the flow, in nats per number
 (``-log p(x | s, tau) / (T * N * 2)``): one float per window, higher = more anomalous, comparable
-across window and point-set sizes. Scoring runs a TorchScript-traced, frozen copy of the flow
-(about 2x faster at batch 1 on a CPU than eager PyTorch; same numbers to float32 rounding).
+across window and point-set sizes. Small batches are scored by a TorchScript-traced, frozen copy of
+the flow (about 2x faster at batch 1 on a CPU than eager PyTorch; same numbers to float32
+rounding); from ``EAGER_BATCH`` windows on, on a CPU, by the eager flow, whose per-point layer then
+runs in cache-sized chunks (:mod:`~rcnf_gym.detectors.rcnf.point_pool`; about twice as fast at
+batch 256, ``benchmarks/score_speed.py``).
 
 >>> import numpy as np
 >>> from rcnf_gym.data.windows import ArrayWindowDataset
@@ -29,6 +32,9 @@ from rcnf_gym.detectors.rcnf.config import RCNFConfig
 from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
 from rcnf_gym.detectors.rcnf.flow import RCNF
 from rcnf_gym.detectors.rcnf.inputs import StateNorm, prepare
+
+EAGER_BATCH = 32
+"""Batches of at least this many windows are scored eagerly on a CPU (chunked per-point layer)."""
 
 
 class _NLL(torch.nn.Module):
@@ -110,14 +116,17 @@ class RCNFDetector(Detector):
         """Negative log-likelihood per number of each window, float64 ``(B,)``; higher = more anomalous."""
         x, s, tau = self.inputs(batch)
         with torch.inference_mode():
-            nll = self.scorer()(x, s, tau)
+            nll = self.scorer(len(x))(x, s, tau)
         return nll.to("cpu", torch.float64).numpy()
 
-    def scorer(self) -> torch.nn.Module:
-        """The module that maps ``(x, s, tau)`` to scores: traced and frozen when ``jit`` (built once)."""
+    def scorer(self, batch_size: int = 1) -> torch.nn.Module:
+        """The module that maps ``(x, s, tau)`` to scores for a batch of ``batch_size`` windows: traced
+        and frozen when ``jit`` (built once), except for large batches on a CPU (see ``EAGER_BATCH``)."""
         model, _, _ = self._require()
         if model.training:  # (model.eval() walks every submodule: ~1 ms, so only when needed)
             model.eval()
+        if batch_size >= EAGER_BATCH and self.device.type == "cpu":
+            return _NLL(model)
         if self._scorer is None:
             self._scorer = _NLL(model)
             if self.jit:

@@ -6,7 +6,9 @@ activation of every call for the backward pass and runs matmuls with an inner si
 BLAS does badly: on one CPU core that was most of an RC-NF training step. :func:`pooled_relu_linear`
 computes the same function in chunks of frames small enough to stay in cache, keeps only the inputs,
 and recomputes each chunk's activation in the backward pass (``benchmarks/train_speed.py`` measures
-the gain). Without gradients, or on a GPU, it is the plain expression.
+the gain). Without gradients it runs the same chunks and keeps nothing, which makes scoring a large
+batch about twice as fast (``benchmarks/score_speed.py``). On a GPU, while tracing, and for inputs
+that fit in one chunk it is the plain expression.
 
 >>> import torch
 >>> x, w, b = torch.randn(3, 5, 2), torch.randn(4, 2), torch.randn(4)
@@ -22,6 +24,7 @@ from typing import Any
 
 import torch
 import torch.nn.functional as F
+from torch.autograd.function import once_differentiable
 
 CHUNK_ELEMENTS = 1 << 17
 """Activation elements (frames x points x H) per chunk: 512 KB of float32, a core's L2 cache here."""
@@ -31,7 +34,7 @@ _chunked = True
 
 @contextmanager
 def plain_autograd() -> Iterator[None]:
-    """Within it, :func:`pooled_relu_linear` is the plain autograd expression (to compare against).
+    """Within it, :func:`pooled_relu_linear` is the plain expression, with or without gradients (to compare against).
 
     >>> with plain_autograd():
     ...     pass
@@ -62,21 +65,33 @@ def _activation(
     return pre.clamp_(min=0)
 
 
+def _chunk_frames(x: torch.Tensor, weight: torch.Tensor) -> int:
+    """Frames per chunk of ``x (frames, N, D)``: ``CHUNK_ELEMENTS`` activation elements, at least one frame."""
+    return max(1, CHUNK_ELEMENTS // (x.shape[1] * weight.shape[0]))
+
+
+def _pooled_chunks(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: torch.Tensor | None, chunk: int
+) -> torch.Tensor:
+    """The pooled activation ``(frames, H)``, ``chunk`` frames at a time (keeps no activation)."""
+    out = x.new_empty(x.shape[0], weight.shape[0])
+    for i in range(0, x.shape[0], chunk):
+        f = None if frame is None else frame[i : i + chunk]
+        out[i : i + chunk] = _activation(x[i : i + chunk], weight, bias, f).mean(dim=1)
+    return out
+
+
 class _PooledReluLinear(torch.autograd.Function):
     @staticmethod
     def forward(
         ctx: Any, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: Any
     ) -> torch.Tensor:
-        chunk = max(1, CHUNK_ELEMENTS // (x.shape[1] * weight.shape[0]))
-        out = x.new_empty(x.shape[0], weight.shape[0])
-        for i in range(0, x.shape[0], chunk):
-            f = None if frame is None else frame[i : i + chunk]
-            out[i : i + chunk] = _activation(x[i : i + chunk], weight, bias, f).mean(dim=1)
+        ctx.chunk = _chunk_frames(x, weight)
         ctx.save_for_backward(x, weight, bias, frame)
-        ctx.chunk = chunk
-        return out
+        return _pooled_chunks(x, weight, bias, frame, ctx.chunk)
 
     @staticmethod
+    @once_differentiable  # the backward recomputes outside autograd: no gradient of a gradient
     def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
         x, weight, bias, frame = ctx.saved_tensors
         n, hidden = x.shape[1], weight.shape[0]
@@ -107,13 +122,19 @@ def pooled_relu_linear(
     ``frame`` is a per-frame term added to every point's pre-activation (the positional branch's
     centroid and radius); ``None`` adds nothing.
     """
+    if not _chunked or x.device.type != "cpu" or torch.jit.is_tracing():
+        return _plain(x, weight, bias, frame)
     grad = torch.is_grad_enabled() and any(
         t is not None and t.requires_grad for t in (x, weight, bias, frame)
     )
-    if not (grad and _chunked) or x.device.type != "cpu" or torch.jit.is_tracing():
-        return _plain(x, weight, bias, frame)
     lead = x.shape[:-2]
-    flat_x = x.reshape(-1, *x.shape[-2:]).contiguous()
+    flat_x = x.reshape(-1, *x.shape[-2:])
+    if not grad and flat_x.shape[0] <= _chunk_frames(flat_x, weight):
+        return _plain(x, weight, bias, frame)  # one chunk: nothing to gain
+    flat_x = flat_x.contiguous()
     flat_f = None if frame is None else frame.reshape(-1, frame.shape[-1]).contiguous()
-    out = _PooledReluLinear.apply(flat_x, weight, bias, flat_f)
+    if grad:
+        out = _PooledReluLinear.apply(flat_x, weight, bias, flat_f)
+    else:
+        out = _pooled_chunks(flat_x, weight, bias, flat_f, _chunk_frames(flat_x, weight))
     return out.view(*lead, weight.shape[0])

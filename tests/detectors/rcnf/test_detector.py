@@ -31,6 +31,20 @@ def test_score_is_float64_per_window_and_traced_equals_eager(tiny_detector, data
     np.testing.assert_allclose(eager.score(batch), scores, rtol=1e-5, atol=1e-5)
 
 
+def test_a_large_batch_is_scored_eagerly_in_chunks_like_single_windows(tiny_detector, data, monkeypatch):
+    from rcnf_gym.detectors.rcnf import detector, point_pool
+
+    monkeypatch.setattr(
+        point_pool, "CHUNK_ELEMENTS", 3 * data[0]["points"].shape[1] * tiny_detector.config.hidden
+    )
+    n = detector.EAGER_BATCH + 5
+    assert not isinstance(tiny_detector.scorer(n), torch.jit.ScriptModule)
+    assert isinstance(tiny_detector.scorer(n - 6), torch.jit.ScriptModule)
+    together = tiny_detector.score(_batch(data, range(n)))
+    one_by_one = [tiny_detector.score(_batch(data, [i]))[0] for i in range(n)]
+    np.testing.assert_allclose(together, one_by_one, rtol=1e-5, atol=1e-5)
+
+
 def test_torch_inputs_and_prompts_score_like_numpy_and_keys(tiny_detector, data):
     batch = _batch(data, range(4))
     as_torch = {

@@ -49,13 +49,35 @@ def test_value_and_gradients_equal_the_plain_expression(small_chunks, with_frame
         torch.testing.assert_close(g, r)
 
 
-def test_only_needed_gradients_flow_and_no_grad_is_plain(small_chunks):
-    x, w, b = torch.randn(4, 7, 2), torch.randn(5, 2, requires_grad=True), torch.randn(5)
-    (gw,) = torch.autograd.grad(pooled_relu_linear(x, w, b).sum(), [w])
-    assert gw.shape == w.shape and x.grad is None
-    with torch.no_grad():
-        out = pooled_relu_linear(x, w, b)
-    assert out.grad_fn is None and out.shape == (4, 5)
+def test_only_needed_gradients_flow(small_chunks):
+    x = torch.randn(4, 7, 2, requires_grad=True)
+    w, b = torch.randn(5, 2, requires_grad=True), torch.randn(5)
+    (gw,) = torch.autograd.grad(pooled_relu_linear(x.detach(), w, b).sum(), [w])
+    assert gw.shape == w.shape
+    (gx,) = torch.autograd.grad(pooled_relu_linear(x, w.detach(), b).sum(), [x])
+    assert gx.shape == x.shape
+
+
+@pytest.mark.parametrize("with_frame", [False, True])
+@pytest.mark.parametrize("mode", [torch.no_grad, torch.inference_mode])
+def test_without_gradients_the_chunks_give_the_plain_value(small_chunks, with_frame, mode):
+    torch.manual_seed(3)
+    x, w, b = torch.randn(2, 9, 7, 2), torch.randn(5, 2, requires_grad=True), torch.randn(5)
+    f = torch.randn(2, 9, 5) if with_frame else None
+    with mode():
+        out = pooled_relu_linear(x, w, b, f)
+        with plain_autograd():
+            ref = pooled_relu_linear(x, w, b, f)
+    assert out.grad_fn is None and out.shape == (2, 9, 5)
+    torch.testing.assert_close(out, ref)
+
+
+def test_a_second_derivative_is_refused_not_wrong(small_chunks):
+    x = torch.randn(4, 7, 2, requires_grad=True)
+    w, b = torch.randn(5, 2, requires_grad=True), torch.randn(5, requires_grad=True)
+    (gx,) = torch.autograd.grad(pooled_relu_linear(x, w, b).square().sum(), [x], create_graph=True)
+    with pytest.raises(RuntimeError, match="once_differentiable"):
+        gx.sum().backward()
 
 
 def test_a_training_step_of_the_flow_is_unchanged(small_chunks):

@@ -1,0 +1,153 @@
+"""RC-NF scoring speed by batch size: the traced flow, the eager flow with the chunked per-point
+layer, and the eager flow with the plain one.
+
+``RCNFDetector.score`` uses the traced flow for batches under ``EAGER_BATCH`` windows and the eager,
+chunked one from there on (:mod:`rcnf_gym.detectors.rcnf.point_pool`); this measures where that
+crossover is and what it buys at evaluation's batch sizes. The three take turns in alternating
+blocks of calls, so load from other processes hits them alike; read the ratios. Every way's scores
+are checked equal to the plain eager flow's.
+
+    python benchmarks/score_speed.py [--hidden 64] [--batch-sizes 1 8 16 32 64 256 1024]
+    python benchmarks/score_speed.py --model runs/rcnf_per_task_h64/tasks/TASK/model.pt
+
+Default model: the full-size RC-NF (T = 12, K = 12, 64 points) at ``--hidden``, untrained with its
+ActNorms initialised on random windows (scoring costs the same as a trained one's). Writes
+benchmarks/results/score_speed.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from timing import time_blocks  # benchmarks/timing.py, beside this script
+
+OUT = Path(__file__).parent / "results"
+
+
+def _detector(model: str | None, hidden: int) -> Any:
+    import torch
+
+    from rcnf_gym.detectors import load
+    from rcnf_gym.detectors.rcnf.detector import RCNFDetector
+    from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
+    from rcnf_gym.detectors.rcnf.inputs import StateNorm
+
+    if model is not None:
+        return load(model)
+    det = RCNFDetector(hidden=hidden)
+    det.build(TaskVocabulary.build(["task"], dim=det.config.window), StateNorm.identity())
+    with torch.no_grad():
+        det.model.train()(*det.inputs(_windows(det, 256, seed=1)))
+    det.invalidate()
+    return det
+
+
+def _windows(det: Any, n: int, seed: int = 0) -> dict[str, Any]:
+    cfg, rng = det.config, np.random.default_rng(seed)
+    task = det.vocab.keys[0]
+    return {
+        "points": rng.uniform(-1, 1, (n, cfg.window, cfg.num_points, 2)).astype(np.float32),
+        "robot_state": rng.normal(size=(n, cfg.window, cfg.state_dim)).astype(np.float32),
+        "task": [task] * n,
+    }
+
+
+def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, Any]:
+    import torch
+
+    from rcnf_gym.detectors.rcnf.detector import _NLL
+    from rcnf_gym.detectors.rcnf.point_pool import plain_autograd
+
+    x, s, tau = det.inputs(_windows(det, batch_size))
+    traced, eager = det.scorer(1), _NLL(det.model.eval())
+
+    def plain() -> torch.Tensor:
+        with plain_autograd():
+            return eager(x, s, tau)
+
+    fns = {
+        "traced": lambda: traced(x, s, tau),
+        "eager_chunked": lambda: eager(x, s, tau),
+        "eager_plain": plain,
+    }
+    with torch.inference_mode():
+        ref = plain()
+        diffs = {k: float(((fn() - ref).abs() / ref.abs().clamp(min=1.0)).max()) for k, fn in fns.items()}
+        per_call = time_blocks({k: lambda _, fn=fn: fn() for k, fn in fns.items()}, np.arange(calls), block)
+    row: dict[str, Any] = {"batch_size": batch_size, "calls": calls}
+    for k in fns:
+        row[f"{k}_ms"] = 1e3 * per_call[k]
+        row[f"{k}_max_rel_diff"] = diffs[k]
+    row["chunked_speedup_vs_traced"] = row["traced_ms"] / row["eager_chunked_ms"]
+    row["chunked_speedup_vs_plain"] = row["eager_plain_ms"] / row["eager_chunked_ms"]
+    print(
+        f"batch {batch_size}: traced {row['traced_ms']:.1f} ms, eager chunked {row['eager_chunked_ms']:.1f}, "
+        f"eager plain {row['eager_plain_ms']:.1f} ({row['chunked_speedup_vs_traced']:.2f}x vs traced)",
+        file=sys.stderr,
+        flush=True,
+    )
+    return row
+
+
+def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
+    lines = [
+        f"# RC-NF scoring: traced, eager chunked and eager plain flow by batch size\n\n"
+        f"Model: {meta['model']} (hidden {meta['hidden']}), {meta['threads']} torch thread(s); "
+        f"`EAGER_BATCH` = {meta['eager_batch']}.\n",
+        "| batch | traced ms | eager chunked ms | eager plain ms | chunked vs traced | chunked vs plain "
+        "| windows/s (score) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        used = r["eager_chunked_ms"] if r["batch_size"] >= meta["eager_batch"] else r["traced_ms"]
+        lines.append(
+            f"| {r['batch_size']} | {r['traced_ms']:.1f} | {r['eager_chunked_ms']:.1f} | {r['eager_plain_ms']:.1f} "
+            f"| {r['chunked_speedup_vs_traced']:.2f}x | {r['chunked_speedup_vs_plain']:.2f}x "
+            f"| {1e3 * r['batch_size'] / used:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--model", help="an RC-NF checkpoint (default: a full-size untrained one)")
+    parser.add_argument("--hidden", type=int, default=64, help="width of the default model")
+    parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8, 16, 32, 64, 256, 1024])
+    parser.add_argument("--windows", type=int, default=512, help="windows scored per way and batch size")
+    parser.add_argument("--block", type=int, default=2, help="calls per alternating block")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (evaluation workers use 1)")
+    parser.add_argument("--out", type=Path, default=OUT)
+    args = parser.parse_args()
+
+    import torch
+
+    from rcnf_gym.detectors.rcnf.detector import EAGER_BATCH
+
+    torch.set_num_threads(args.threads)
+    det = _detector(args.model, args.hidden)
+    rows = []
+    for b in args.batch_sizes:
+        calls = max(2 * args.block, -(-args.windows // b) // args.block * args.block)
+        rows.append(batch_row(det, b, calls, args.block))
+    meta = {
+        "model": args.model or "full-size, untrained",
+        "hidden": det.config.hidden,
+        "threads": args.threads,
+        "eager_batch": EAGER_BATCH,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "score_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    text = markdown(rows, meta)
+    (args.out / "score_speed.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
