@@ -7,8 +7,8 @@ BLAS does badly: on one CPU core that was most of an RC-NF training step. :func:
 computes the same function in chunks of frames small enough to stay in cache, keeps only the inputs,
 and recomputes each chunk's activation in the backward pass (``benchmarks/train_speed.py`` measures
 the gain). Without gradients it runs the same chunks and keeps nothing, which makes scoring a large
-batch about twice as fast (``benchmarks/score_speed.py``). On a GPU, while tracing, and for inputs
-that fit in one chunk it is the plain expression.
+batch about twice as fast (``benchmarks/score_speed.py``). On a GPU, while tracing, and without
+gradients on inputs that fit in one chunk, it is the plain expression.
 
 >>> import torch
 >>> x, w, b = torch.randn(3, 5, 2), torch.randn(4, 2), torch.randn(4)
@@ -54,15 +54,20 @@ def _plain(
     return F.relu(pre if frame is None else pre + frame.unsqueeze(-2)).mean(dim=-2)
 
 
+def _preactivation(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: torch.Tensor | None
+) -> torch.Tensor:
+    """``x W^T + b + f`` of one chunk, ``(c, N, H)``: one product, then one in-place add."""
+    c, n, _ = x.shape
+    pre = torch.mm(x.reshape(c * n, -1), weight.t()).view(c, n, -1)
+    return pre.add_(bias if frame is None else (frame + bias).unsqueeze(1))
+
+
 def _activation(
     x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: torch.Tensor | None
 ) -> torch.Tensor:
     """``relu(x W^T + b + f)`` of one chunk, ``(c, N, H)``, computed in place."""
-    c, n, _ = x.shape
-    pre = torch.addmm(bias, x.reshape(c * n, -1), weight.t()).view(c, n, -1)
-    if frame is not None:
-        pre += frame.unsqueeze(1)
-    return pre.clamp_(min=0)
+    return _preactivation(x, weight, bias, frame).clamp_(min=0)
 
 
 def _chunk_frames(x: torch.Tensor, weight: torch.Tensor) -> int:
@@ -103,14 +108,19 @@ class _PooledReluLinear(torch.autograd.Function):
         for i in range(0, x.shape[0], ctx.chunk):
             xc = x[i : i + ctx.chunk]
             f = None if frame is None else frame[i : i + ctx.chunk]
-            # relu' is the sign of the clamped activation; times the pooled gradient = d loss / d pre
-            grad_pre = _activation(xc, weight, bias, f).sign_().mul_(grad_out[i : i + ctx.chunk].unsqueeze(1))
+            pre = _preactivation(xc, weight, bias, f)
+            # d loss / d pre: the pooled gradient where pre > 0 (relu's backward, one fused pass)
+            grad_pre = torch.ops.aten.threshold_backward(
+                grad_out[i : i + ctx.chunk].unsqueeze(1).expand_as(pre), pre, 0
+            )
             grad_frame[i : i + ctx.chunk] = grad_pre.sum(dim=1)
             flat = grad_pre.view(-1, hidden)
             grad_wt.addmm_(xc.reshape(-1, x.shape[2]).t(), flat)
             if grad_x is not None:
-                # (W^T g^T)^T: the same product, 3x faster than g W with its inner size H and outer 2
-                grad_x[i : i + ctx.chunk] = (weight.t() @ flat.t()).t().reshape(xc.shape)
+                # g W column by column: matrix-vector products, ~3x faster than a matmul with outer size 2
+                gx = grad_x[i : i + ctx.chunk].view(-1, x.shape[2])
+                for d in range(x.shape[2]):
+                    torch.mv(flat, weight[:, d], out=gx[:, d])
         return grad_x, grad_wt.t(), grad_frame.sum(dim=0), grad_frame if frame is not None else None
 
 
