@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from timing import time_blocks  # benchmarks/timing.py, beside this script
+from timing import markdown_table, time_blocks  # benchmarks/timing.py, beside this script
 
 OUT = Path(__file__).parent / "results"
 
@@ -95,22 +95,24 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
 
 
 def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
-    lines = [
+    def used_ms(r: dict[str, Any]) -> float:
+        return r["eager_chunked_ms"] if r["batch_size"] >= meta["eager_batch"] else r["traced_ms"]
+
+    columns = {
+        "batch": lambda r: str(r["batch_size"]),
+        "traced ms": lambda r: f"{r['traced_ms']:.1f}",
+        "eager chunked ms": lambda r: f"{r['eager_chunked_ms']:.1f}",
+        "eager plain ms": lambda r: f"{r['eager_plain_ms']:.1f}",
+        "chunked vs traced": lambda r: f"{r['chunked_speedup_vs_traced']:.2f}x",
+        "chunked vs plain": lambda r: f"{r['chunked_speedup_vs_plain']:.2f}x",
+        "windows/s (score)": lambda r: f"{1e3 * r['batch_size'] / used_ms(r):.0f}",
+    }
+    title = (
         f"# RC-NF scoring: traced, eager chunked and eager plain flow by batch size\n\n"
         f"Model: {meta['model']} (hidden {meta['hidden']}), {meta['threads']} torch thread(s); "
-        f"`EAGER_BATCH` = {meta['eager_batch']}.\n",
-        "| batch | traced ms | eager chunked ms | eager plain ms | chunked vs traced | chunked vs plain "
-        "| windows/s (score) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        used = r["eager_chunked_ms"] if r["batch_size"] >= meta["eager_batch"] else r["traced_ms"]
-        lines.append(
-            f"| {r['batch_size']} | {r['traced_ms']:.1f} | {r['eager_chunked_ms']:.1f} | {r['eager_plain_ms']:.1f} "
-            f"| {r['chunked_speedup_vs_traced']:.2f}x | {r['chunked_speedup_vs_plain']:.2f}x "
-            f"| {1e3 * r['batch_size'] / used:.0f} |"
-        )
-    return "\n".join(lines) + "\n"
+        f"`EAGER_BATCH` = {meta['eager_batch']}.\n"
+    )
+    return "\n".join([title, *markdown_table(columns, rows)]) + "\n"
 
 
 def main() -> None:

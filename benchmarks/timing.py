@@ -34,3 +34,14 @@ def time_blocks(
                 fn(a)
             spent[name] += time.perf_counter() - t0
     return {name: s / len(actions) for name, s in spent.items()}
+
+
+def markdown_table(columns: Mapping[str, Callable[[Any], str]], rows: list[Any]) -> list[str]:
+    """A markdown table's lines: one column per ``header: cell formatter`` of ``columns``, one line a row.
+
+    >>> markdown_table({"n": str, "ms": lambda r: f"{r:.1f}"}, [2.0])
+    ['| n | ms |', '|---|---|', '| 2.0 | 2.0 |']
+    """
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(fmt(r) for fmt in columns.values()) + " |" for r in rows]
+    return lines

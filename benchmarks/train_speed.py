@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from timing import time_blocks  # benchmarks/timing.py, beside this script
+from timing import markdown_table, time_blocks  # benchmarks/timing.py, beside this script
 
 OUT = Path(__file__).parent / "results"
 
@@ -118,21 +118,22 @@ def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) 
 
 
 def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
-    lines = [
+    columns = {
+        "hidden": lambda r: str(r["hidden"]),
+        "s/step chunked": lambda r: f"{r['chunked_s_per_step']:.2f}",
+        "s/step plain": lambda r: f"{r['plain_s_per_step']:.2f}",
+        "speedup": lambda r: f"{r['speedup']:.2f}x",
+        "epoch s chunked": lambda r: f"{r['epoch_s_chunked']:.0f}",
+        "epoch s plain": lambda r: f"{r['epoch_s_plain']:.0f}",
+        "autograd MB chunked": lambda r: f"{r['chunked_saved_mb']:.0f}",
+        "autograd MB plain": lambda r: f"{r['plain_saved_mb']:.0f}",
+    }
+    title = (
         f"# RC-NF training step: chunked per-point layer against plain autograd\n\n"
         f"{meta['windows']} training windows ({meta['source']}), batch {rows[0]['batch_size']}, "
-        f"{meta['threads']} torch thread(s), {rows[0]['steps']} timed steps per way in alternating blocks.\n",
-        "| hidden | s/step chunked | s/step plain | speedup | epoch s chunked | epoch s plain "
-        "| autograd MB chunked | autograd MB plain |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['hidden']} | {r['chunked_s_per_step']:.2f} | {r['plain_s_per_step']:.2f} | "
-            f"{r['speedup']:.2f}x | {r['epoch_s_chunked']:.0f} | {r['epoch_s_plain']:.0f} | "
-            f"{r['chunked_saved_mb']:.0f} | {r['plain_saved_mb']:.0f} |"
-        )
-    return "\n".join(lines) + "\n"
+        f"{meta['threads']} torch thread(s), {rows[0]['steps']} timed steps per way in alternating blocks.\n"
+    )
+    return "\n".join([title, *markdown_table(columns, rows)]) + "\n"
 
 
 def main() -> None:

@@ -38,6 +38,7 @@ MODULES = [
     "rcnf_gym.detectors.rcnf.embedding",
     "rcnf_gym.detectors.rcnf.flow",
     "rcnf_gym.detectors.rcnf.sampler",
+    "rcnf_gym.detectors.rcnf.point_pool",
 ]
 
 
