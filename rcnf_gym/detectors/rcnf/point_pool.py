@@ -7,8 +7,8 @@ BLAS does badly: on one CPU core that was most of an RC-NF training step. :func:
 computes the same function in chunks of frames small enough to stay in cache, keeps only the inputs,
 and recomputes each chunk's activation in the backward pass (``benchmarks/train_speed.py`` measures
 the gain). Without gradients it runs the same chunks and keeps nothing, which makes scoring a large
-batch about twice as fast (``benchmarks/score_speed.py``). On a GPU, while tracing, and without
-gradients on inputs that fit in one chunk, it is the plain expression.
+batch about twice as fast (``benchmarks/score_speed.py``). On a GPU and while tracing it is the
+plain expression.
 
 >>> import torch
 >>> x, w, b = torch.randn(3, 5, 2), torch.randn(4, 2), torch.randn(4)
@@ -138,10 +138,7 @@ def pooled_relu_linear(
         t is not None and t.requires_grad for t in (x, weight, bias, frame)
     )
     lead = x.shape[:-2]
-    flat_x = x.reshape(-1, *x.shape[-2:])
-    if not grad and flat_x.shape[0] <= _chunk_frames(flat_x, weight):
-        return _plain(x, weight, bias, frame)  # one chunk: nothing to gain
-    flat_x = flat_x.contiguous()
+    flat_x = x.reshape(-1, *x.shape[-2:]).contiguous()
     flat_f = None if frame is None else frame.reshape(-1, frame.shape[-1]).contiguous()
     if grad:
         out = _PooledReluLinear.apply(flat_x, weight, bias, flat_f)
