@@ -1,9 +1,10 @@
-"""RC-NF training speed and autograd memory: the chunked per-point layer against plain autograd.
+"""RC-NF training speed and autograd memory: the per-point layer's kernel and chunks against plain autograd.
 
 One training step is what ``rcnf-gym train`` does per batch: forward, backward, gradient clipping
-and an Adam step at batch 256. For each width, the two ways of computing RCPQNet's per-point layer
-(:mod:`rcnf_gym.detectors.rcnf.point_pool`) train the same model in alternating blocks of steps, so
-that load from other processes hits both alike; the ratio is the figure to read. Memory is the size
+and an Adam step at batch 256. For each width, the three ways of computing RCPQNet's per-point layer
+(:mod:`rcnf_gym.detectors.rcnf.point_pool`: the fused C++ kernel, the Python chunks, plain autograd)
+train the same model in alternating blocks of steps, so that load from other processes hits them
+alike; the ratios are the figures to read. Memory is the size
 of the tensors autograd keeps for the backward pass of one step (deduplicated by storage), which
 does not depend on the machine.
 
@@ -69,7 +70,7 @@ def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) 
     from rcnf_gym.detectors.rcnf.detector import RCNFDetector
     from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
     from rcnf_gym.detectors.rcnf.inputs import StateNorm
-    from rcnf_gym.detectors.rcnf.point_pool import plain_autograd
+    from rcnf_gym.detectors.rcnf.point_pool import MODES, pooling
 
     num_points = len(train[0]["points"][0])
     det = RCNFDetector(hidden=hidden, num_points=num_points)
@@ -92,11 +93,14 @@ def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) 
         torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
         opt.step()
 
-    def plain_step(i: int = 0) -> None:
-        with plain_autograd():
-            step(i)
+    def way(mode: str):
+        def run(i: int = 0) -> None:
+            with pooling(mode):
+                step(i)
 
-    fns = {"chunked": step, "plain": plain_step}
+        return run
+
+    fns = {mode: way(mode) for mode in MODES}
     for fn in fns.values():  # warm-up (ActNorm initialisation on the first)
         fn()
     per_step = time_blocks(fns, np.arange(steps), block)
@@ -104,13 +108,15 @@ def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) 
     for name, fn in fns.items():
         row[f"{name}_s_per_step"] = per_step[name]
         row[f"{name}_saved_mb"] = _saved_bytes(fn) / 2**20
-    row["speedup"] = row["plain_s_per_step"] / row["chunked_s_per_step"]
-    row["epoch_s_chunked"] = row["chunked_s_per_step"] * len(train) / batch_size
-    row["epoch_s_plain"] = row["plain_s_per_step"] * len(train) / batch_size
+        row[f"epoch_s_{name}"] = per_step[name] * len(train) / batch_size
+    row["kernel_vs_plain"] = row["plain_s_per_step"] / row["kernel_s_per_step"]
+    row["kernel_vs_chunks"] = row["chunks_s_per_step"] / row["kernel_s_per_step"]
+    row["chunks_vs_plain"] = row["plain_s_per_step"] / row["chunks_s_per_step"]
     print(
-        f"hidden {hidden}: {row['chunked_s_per_step']:.2f} s/step chunked, {row['plain_s_per_step']:.2f} "
-        f"plain ({row['speedup']:.2f}x); saved {row['chunked_saved_mb']:.0f} MB against "
-        f"{row['plain_saved_mb']:.0f} MB",
+        f"hidden {hidden}: s/step kernel {row['kernel_s_per_step']:.2f}, chunks "
+        f"{row['chunks_s_per_step']:.2f}, plain {row['plain_s_per_step']:.2f} (kernel "
+        f"{row['kernel_vs_chunks']:.2f}x the chunks, {row['kernel_vs_plain']:.2f}x plain); saved "
+        f"{row['kernel_saved_mb']:.0f} / {row['chunks_saved_mb']:.0f} / {row['plain_saved_mb']:.0f} MB",
         file=sys.stderr,
         flush=True,
     )
@@ -118,20 +124,22 @@ def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) 
 
 
 def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
+    from rcnf_gym.detectors.rcnf.point_pool import MODES
+
     columns = {
         "hidden": lambda r: str(r["hidden"]),
-        "s/step chunked": lambda r: f"{r['chunked_s_per_step']:.2f}",
-        "s/step plain": lambda r: f"{r['plain_s_per_step']:.2f}",
-        "speedup": lambda r: f"{r['speedup']:.2f}x",
-        "epoch s chunked": lambda r: f"{r['epoch_s_chunked']:.0f}",
-        "epoch s plain": lambda r: f"{r['epoch_s_plain']:.0f}",
-        "autograd MB chunked": lambda r: f"{r['chunked_saved_mb']:.0f}",
-        "autograd MB plain": lambda r: f"{r['plain_saved_mb']:.0f}",
+        **{f"s/step {m}": (lambda r, m=m: f"{r[f'{m}_s_per_step']:.2f}") for m in MODES},
+        "kernel / chunks": lambda r: f"{r['kernel_vs_chunks']:.2f}x",
+        "kernel / plain": lambda r: f"{r['kernel_vs_plain']:.2f}x",
+        "chunks / plain": lambda r: f"{r['chunks_vs_plain']:.2f}x",
+        **{f"epoch s {m}": (lambda r, m=m: f"{r[f'epoch_s_{m}']:.0f}") for m in MODES},
+        **{f"autograd MB {m}": (lambda r, m=m: f"{r[f'{m}_saved_mb']:.0f}") for m in MODES},
     }
     title = (
-        f"# RC-NF training step: chunked per-point layer against plain autograd\n\n"
+        f"# RC-NF training step: the per-point layer's kernel and chunks against plain autograd\n\n"
         f"{meta['windows']} training windows ({meta['source']}), batch {rows[0]['batch_size']}, "
-        f"{meta['threads']} torch thread(s), {rows[0]['steps']} timed steps per way in alternating blocks.\n"
+        f"{meta['threads']} torch thread(s), {rows[0]['steps']} timed steps per way in alternating blocks; "
+        f"kernel built: {meta['kernel_built']} ({' '.join(meta['kernel_flags'])}).\n"
     )
     return "\n".join([title, *markdown_table(columns, rows)]) + "\n"
 
@@ -156,7 +164,12 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     train = _windows(args.data, args.tasks, args.stride)
     rows = [width_row(train, h, args.steps, args.block, args.batch_size) for h in args.hidden]
+    from rcnf_gym.detectors.rcnf.pool_kernel import compile_flags, load_kernel
+
     meta = {
+        # without a built kernel, "kernel" runs as the chunks (pool_kernel warns why)
+        "kernel_built": load_kernel() is not None,
+        "kernel_flags": compile_flags(),
         "windows": len(train),
         "source": args.data or "random",
         "tasks": args.tasks,

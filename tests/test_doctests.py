@@ -39,6 +39,7 @@ MODULES = [
     "rcnf_gym.detectors.rcnf.flow",
     "rcnf_gym.detectors.rcnf.sampler",
     "rcnf_gym.detectors.rcnf.point_pool",
+    "rcnf_gym.detectors.rcnf.pool_kernel",
 ]
 
 

@@ -4,11 +4,13 @@ Every flow step runs this twice (one per branch) on ``(frames, N points, 2)`` in
 width ``H``. Written as ``F.linear -> relu -> mean``, autograd keeps the ``(frames, N, H)``
 activation of every call for the backward pass and runs matmuls with an inner size of 2, which CPU
 BLAS does badly: on one CPU core that was most of an RC-NF training step. :func:`pooled_relu_linear`
-computes the same function in chunks of frames small enough to stay in cache, keeps only the inputs,
-and recomputes each chunk's activation in the backward pass (``benchmarks/train_speed.py`` measures
-the gain). Without gradients it runs the same chunks and keeps nothing, which makes scoring a large
-batch about twice as fast (``benchmarks/score_speed.py``). On a GPU and while tracing it is the
-plain expression.
+computes the same function without the ``(frames, N, H)`` tensor, keeps only the inputs, and
+recomputes the activation in the backward pass: with the fused C++ kernel of
+:mod:`~rcnf_gym.detectors.rcnf.pool_kernel` (one pass over the points, built on first use), or,
+where that cannot be built or does not take the inputs, in chunks of frames small enough to stay in
+cache (``benchmarks/train_speed.py`` measures the three). Without gradients it keeps nothing, which
+makes scoring a large batch about twice as fast (``benchmarks/score_speed.py``). On a GPU and while
+tracing it is the plain expression.
 
 >>> import torch
 >>> x, w, b = torch.randn(3, 5, 2), torch.randn(4, 2), torch.randn(4)
@@ -19,32 +21,47 @@ True
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch.autograd.function import once_differentiable
 
+from rcnf_gym.detectors.rcnf.pool_kernel import kernel_fits, load_kernel
+
 CHUNK_ELEMENTS = 1 << 17
 """Activation elements (frames x points x H) per chunk: 512 KB of float32, a core's L2 cache here."""
 
-_chunked = True
+MODES = ("kernel", "chunks", "plain")
+_mode = "kernel"
 
 
 @contextmanager
-def plain_autograd() -> Iterator[None]:
-    """Within it, :func:`pooled_relu_linear` is the plain expression, with or without gradients (to compare against).
+def pooling(mode: str) -> Iterator[None]:
+    """Within it, :func:`pooled_relu_linear` runs one way (to compare them): ``"kernel"`` (the
+    default; the chunks where the kernel is not available), ``"chunks"`` or ``"plain"`` autograd.
+
+    >>> with pooling("chunks"):
+    ...     pass
+    """
+    global _mode
+    if mode not in MODES:
+        raise ValueError(f"unknown pooling mode {mode!r}; expected one of {MODES}")
+    before, _mode = _mode, mode
+    try:
+        yield
+    finally:
+        _mode = before
+
+
+def plain_autograd() -> AbstractContextManager[None]:
+    """``pooling("plain")``: the plain expression, with or without gradients.
 
     >>> with plain_autograd():
     ...     pass
     """
-    global _chunked
-    before, _chunked = _chunked, False
-    try:
-        yield
-    finally:
-        _chunked = before
+    return pooling("plain")
 
 
 def _plain(
@@ -84,6 +101,33 @@ def _pooled_chunks(
         f = None if frame is None else frame[i : i + chunk]
         out[i : i + chunk] = _activation(x[i : i + chunk], weight, bias, f).mean(dim=1)
     return out
+
+
+class _KernelPooledReluLinear(torch.autograd.Function):
+    @staticmethod
+    def forward(
+        ctx: Any, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, frame: Any
+    ) -> torch.Tensor:
+        ctx.save_for_backward(x, weight, bias, frame)
+        return load_kernel().forward(x, weight, bias, _or_empty(frame, x))
+
+    @staticmethod
+    @once_differentiable  # the backward recomputes outside autograd: no gradient of a gradient
+    def backward(ctx: Any, grad_out: torch.Tensor) -> tuple[torch.Tensor | None, ...]:
+        x, weight, bias, frame = ctx.saved_tensors
+        grad_x, grad_w, grad_b, grad_f = load_kernel().backward(
+            grad_out, x, weight, bias, _or_empty(frame, x), ctx.needs_input_grad[0]
+        )
+        return (
+            grad_x if ctx.needs_input_grad[0] else None,
+            grad_w,
+            grad_b,
+            grad_f if frame is not None else None,
+        )
+
+
+def _or_empty(frame: torch.Tensor | None, x: torch.Tensor) -> torch.Tensor:
+    return x.new_empty(0) if frame is None else frame
 
 
 class _PooledReluLinear(torch.autograd.Function):
@@ -132,7 +176,7 @@ def pooled_relu_linear(
     ``frame`` is a per-frame term added to every point's pre-activation (the positional branch's
     centroid and radius); ``None`` adds nothing.
     """
-    if not _chunked or x.device.type != "cpu" or torch.jit.is_tracing():
+    if _mode == "plain" or x.device.type != "cpu" or torch.jit.is_tracing():
         return _plain(x, weight, bias, frame)
     grad = torch.is_grad_enabled() and any(
         t is not None and t.requires_grad for t in (x, weight, bias, frame)
@@ -140,7 +184,13 @@ def pooled_relu_linear(
     lead = x.shape[:-2]
     flat_x = x.reshape(-1, *x.shape[-2:]).contiguous()
     flat_f = None if frame is None else frame.reshape(-1, frame.shape[-1]).contiguous()
-    if grad:
+    weight, bias = weight.contiguous(), bias.contiguous()
+    if _mode == "kernel" and kernel_fits(flat_x, weight, bias, flat_f):
+        if grad:
+            out = _KernelPooledReluLinear.apply(flat_x, weight, bias, flat_f)
+        else:
+            out = load_kernel().forward(flat_x, weight, bias, _or_empty(flat_f, flat_x))
+    elif grad:
         out = _PooledReluLinear.apply(flat_x, weight, bias, flat_f)
     else:
         out = _pooled_chunks(flat_x, weight, bias, flat_f, _chunk_frames(flat_x, weight))
