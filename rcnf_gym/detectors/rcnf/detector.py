@@ -5,8 +5,8 @@ The score of a window is its negative log-likelihood under the flow, in nats per
 across window and point-set sizes. Small batches are scored by a TorchScript-traced, frozen copy of
 the flow (about 2x faster at batch 1 on a CPU than eager PyTorch; same numbers to float32
 rounding); from ``EAGER_BATCH`` windows on, on a CPU, by the eager flow, whose per-point layer then
-runs in cache-sized chunks (:mod:`~rcnf_gym.detectors.rcnf.point_pool`; about twice as fast at
-batch 256, ``benchmarks/score_speed.py``).
+runs as a fused kernel or in cache-sized chunks (:mod:`~rcnf_gym.detectors.rcnf.point_pool`; more
+than twice as fast at batch 256, ``benchmarks/score_speed.py``).
 
 >>> import numpy as np
 >>> from rcnf_gym.data.windows import ArrayWindowDataset

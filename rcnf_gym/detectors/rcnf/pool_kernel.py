@@ -70,6 +70,7 @@ def _build() -> Any | None:
             stacklevel=3,
         )
         return None
+    _find_ninja()
     from torch.utils import cpp_extension
 
     try:  # a private helper; it only decides what to say and whether a lock is stale
@@ -95,6 +96,16 @@ def _build() -> Any | None:
             stacklevel=3,
         )
         return None
+
+
+def _find_ninja() -> None:
+    """torch runs ``ninja`` from ``PATH``: the ``ninja`` package's own, where the venv is not active."""
+    if shutil.which("ninja") is None:
+        try:
+            import ninja
+        except ImportError:
+            return
+        os.environ["PATH"] = os.pathsep.join([ninja.BIN_DIR, os.environ.get("PATH", "")])
 
 
 def _remove_stale_lock(lock: Path) -> None:

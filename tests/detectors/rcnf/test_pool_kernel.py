@@ -4,6 +4,7 @@ absence leaves the layer working (as Python chunks) with a warning that says why
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import pytest
 import torch
@@ -96,3 +97,11 @@ def test_a_lock_left_by_a_killed_build_is_removed_and_a_fresh_one_kept(tmp_path)
     with pytest.warns(UserWarning, match="left 16 minutes ago by a build that did not finish"):
         pool_kernel._remove_stale_lock(lock)
     assert not lock.exists()
+
+
+def test_the_ninja_package_is_found_without_the_venv_on_path(monkeypatch, tmp_path):
+    import ninja
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no ninja, venv not active
+    pool_kernel._find_ninja()
+    assert shutil.which("ninja") == str(Path(ninja.BIN_DIR) / "ninja")
