@@ -105,3 +105,25 @@ def test_the_ninja_package_is_found_without_the_venv_on_path(monkeypatch, tmp_pa
     monkeypatch.setenv("PATH", str(tmp_path))  # an empty folder: no ninja, venv not active
     pool_kernel._find_ninja()
     assert shutil.which("ninja") == str(Path(ninja.BIN_DIR) / "ninja")
+
+
+@needs_compiler
+def test_on_two_threads_the_blocks_add_up_to_the_same_gradients():
+    """The backward pass splits the frames into one block per thread, each with its own share of
+    W's gradient; the shares must add up to the one-thread figure."""
+    kernel = pool_kernel.load_kernel()
+    torch.manual_seed(5)
+    x, w, b, f = torch.randn(70, 9, 2), torch.randn(16, 2), torch.randn(16), torch.randn(70, 16)
+    g = torch.randn(70, 16)
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = kernel.backward(g, x, w, b, f, True)
+        torch.set_num_threads(2)
+        two = kernel.backward(g, x, w, b, f, True)
+        out_two = kernel.forward(x, w, b, f)
+    finally:
+        torch.set_num_threads(before)
+    for a, r in zip(two, one, strict=True):
+        torch.testing.assert_close(a, r)
+    torch.testing.assert_close(out_two, torch.relu(x @ w.T + b + f[:, None]).mean(1))
