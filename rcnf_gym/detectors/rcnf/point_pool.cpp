@@ -39,6 +39,34 @@ struct Lanes {
   }
 };
 
+// One block of two vectors of hidden units [h0, h0 + 2 lanes) for frame f: the bias plus the
+// per-frame term, and the weights of both point coordinates, held in registers.
+template <typename T>
+struct Block {
+  using L = Lanes<T>;
+  using V = typename L::V;
+  static constexpr int64_t kL = L::kLanes;
+  V b0, b1, w00, w01, w10, w11;
+
+  Block(const T* wt, const T* bias, const T* frame, int64_t f, int64_t h0, int64_t H)
+      : b0(L::load(bias + h0)),
+        b1(L::load(bias + h0 + kL)),
+        w00(L::load(wt + h0)),
+        w01(L::load(wt + h0 + kL)),
+        w10(L::load(wt + H + h0)),
+        w11(L::load(wt + H + h0 + kL)) {
+    if (frame) {
+      b0 += L::load(frame + f * H + h0);
+      b1 += L::load(frame + f * H + h0 + kL);
+    }
+  }
+  // The pre-activation of the point (x0, x1) on both vectors.
+  void pre(T x0, T x1, V& p0, V& p1) const {
+    p0 = b0 + x0 * w00 + x1 * w10;
+    p1 = b1 + x0 * w01 + x1 * w11;
+  }
+};
+
 template <typename T>
 void forward_fast(const T* x, const T* wt, const T* bias, const T* frame, T* out, int64_t begin,
                   int64_t end, int64_t N, int64_t H) {
@@ -50,17 +78,11 @@ void forward_fast(const T* x, const T* wt, const T* bias, const T* frame, T* out
   for (int64_t f = begin; f < end; ++f) {
     const T* xf = x + f * N * 2;
     for (int64_t h0 = 0; h0 < H; h0 += 2 * kL) {
-      V b0 = L::load(bias + h0), b1 = L::load(bias + h0 + kL);
-      if (frame) {
-        b0 += L::load(frame + f * H + h0);
-        b1 += L::load(frame + f * H + h0 + kL);
-      }
-      const V w00 = L::load(wt + h0), w01 = L::load(wt + h0 + kL);
-      const V w10 = L::load(wt + H + h0), w11 = L::load(wt + H + h0 + kL);
+      const Block<T> block(wt, bias, frame, f, h0, H);
       V a0 = zero, a1 = zero;
       for (int64_t n = 0; n < N; ++n) {
-        const T x0 = xf[2 * n], x1 = xf[2 * n + 1];
-        const V p0 = b0 + x0 * w00 + x1 * w10, p1 = b1 + x0 * w01 + x1 * w11;
+        V p0, p1;
+        block.pre(xf[2 * n], xf[2 * n + 1], p0, p1);
         a0 += p0 > zero ? p0 : zero;
         a1 += p1 > zero ? p1 : zero;
       }
@@ -84,19 +106,14 @@ void backward_fast(const T* x, const T* wt, const T* bias, const T* frame, const
     const T* xf = x + f * N * 2;
     for (int64_t i = 0; i < 2 * N; ++i) scratch[i] = zero;
     for (int64_t h0 = 0; h0 < H; h0 += 2 * kL) {
-      V b0 = L::load(bias + h0), b1 = L::load(bias + h0 + kL);
-      if (frame) {
-        b0 += L::load(frame + f * H + h0);
-        b1 += L::load(frame + f * H + h0 + kL);
-      }
-      const V w00 = L::load(wt + h0), w01 = L::load(wt + h0 + kL);
-      const V w10 = L::load(wt + H + h0), w11 = L::load(wt + H + h0 + kL);
+      const Block<T> block(wt, bias, frame, f, h0, H);
       const V g0 = L::load(grad_out + f * H + h0) * inv_n;
       const V g1 = L::load(grad_out + f * H + h0 + kL) * inv_n;
       V gf0 = zero, gf1 = zero, gw00 = zero, gw01 = zero, gw10 = zero, gw11 = zero;
       for (int64_t n = 0; n < N; ++n) {
         const T x0 = xf[2 * n], x1 = xf[2 * n + 1];
-        const V p0 = b0 + x0 * w00 + x1 * w10, p1 = b1 + x0 * w01 + x1 * w11;
+        V p0, p1;
+        block.pre(x0, x1, p0, p1);
         // relu's backward: the pooled gradient where the pre-activation is positive
         const V m0 = p0 > zero ? g0 : zero, m1 = p1 > zero ? g1 : zero;
         gf0 += m0;
@@ -105,8 +122,8 @@ void backward_fast(const T* x, const T* wt, const T* bias, const T* frame, const
         gw01 += x0 * m1;
         gw10 += x1 * m0;
         gw11 += x1 * m1;
-        scratch[2 * n] += m0 * w00 + m1 * w01;
-        scratch[2 * n + 1] += m0 * w10 + m1 * w11;
+        scratch[2 * n] += m0 * block.w00 + m1 * block.w01;
+        scratch[2 * n + 1] += m0 * block.w10 + m1 * block.w11;
       }
       L::store(grad_frame + f * H + h0, gf0);
       L::store(grad_frame + f * H + h0 + kL, gf1);
