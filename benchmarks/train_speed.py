@@ -79,7 +79,7 @@ def width_row(train: Any, hidden: int, steps: int, block: int, batch_size: int) 
     )
     det.build(vocab, StateNorm.fit(train), seed=0)
     model = det.model.train()
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=True)  # as rcnf-gym train
     rng = np.random.default_rng(0)
     batches = [
         det.inputs(to_batch(train, np.sort(rng.choice(len(train), batch_size, replace=False))))
