@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from timing import markdown_table  # benchmarks/timing.py, beside this script
 from tqdm import tqdm
 
 from rcnf_gym.data.collect import collect, demo_jobs
@@ -67,14 +68,18 @@ def time_raw_replay(demos: Path) -> tuple[float, int]:
 
 
 def to_markdown(row: dict) -> str:
-    return (
-        "| tasks | episodes | steps | 1 worker ep/min | 2 workers ep/min | speed-up | raw replay s "
-        "| collection / raw (1 worker) |\n|---|---|---|---|---|---|---|---|\n"
-        f"| {' '.join(map(str, row['tasks']))} | {row['episodes']} | {row['steps']} "
-        f"| {row['episodes_per_min'][1]:.1f} | {row['episodes_per_min'][2]:.1f} "
-        f"| {row['episodes_per_min'][2] / row['episodes_per_min'][1]:.2f}x | {row['raw_seconds']:.1f} "
-        f"| {row['collection_over_raw']:.2f} |\n"
-    )
+    rate = row["episodes_per_min"]
+    columns = {
+        "tasks": lambda r: " ".join(map(str, r["tasks"])),
+        "episodes": lambda r: str(r["episodes"]),
+        "steps": lambda r: str(r["steps"]),
+        "1 worker ep/min": lambda r: f"{rate[1]:.1f}",
+        "2 workers ep/min": lambda r: f"{rate[2]:.1f}",
+        "speed-up": lambda r: f"{rate[2] / rate[1]:.2f}x",
+        "raw replay s": lambda r: f"{r['raw_seconds']:.1f}",
+        "collection / raw (1 worker)": lambda r: f"{r['collection_over_raw']:.2f}",
+    }
+    return "\n".join(markdown_table(columns, [row])) + "\n"
 
 
 def main() -> None:

@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from timing import markdown_table  # benchmarks/timing.py, beside this script
 
 OUT = Path(__file__).parent / "results"
 ABLATIONS = ["full", "no_task_embedding", "no_robot_state", "no_positional_branch", "no_shape_branch"]
@@ -149,20 +150,24 @@ def to_markdown(rows: list[dict], meta: dict) -> str:
         f"{meta['load_before']} before and {meta['load_after']} after; batch-1 figures: median (p90) of "
         f"{meta['calls']} calls of `detector.score`.",
         "",
-        "| model | params | b1 ms, 1 thread | b1 CPU ms, 1 thread | b1 ms, 2 threads | eager b1 CPU ms "
-        "| windows/s b64, 1 / 2 threads | scoring peak RSS MB (over import) | train windows/s b256 "
-        "| training peak RSS MB |",
-        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['model']} | {r['parameters']:,} | {r['b1_ms_1t']:.2f} ({r['b1_p90_ms_1t']:.2f}) "
-            f"| {r['b1_cpu_ms_1t']:.2f} | {r['b1_ms_2t']:.2f} ({r['b1_p90_ms_2t']:.2f}) "
-            f"| {r['b1_eager_cpu_ms_1t']:.2f} | {r['b64_windows_per_s_1t']:.0f} / {r['b64_windows_per_s_2t']:.0f} "
-            f"| {r['scoring_peak_rss_mb']:.0f} ({r['scoring_rss_over_import_mb']:.0f}) "
-            f"| {r['train_windows_per_s_2t']:.0f} | {r['training_peak_rss_mb']:.0f} |"
-        )
-    return "\n".join(lines) + "\n"
+    columns = {
+        "model": lambda r: str(r["model"]),
+        "params": lambda r: f"{r['parameters']:,}",
+        "b1 ms, 1 thread": lambda r: f"{r['b1_ms_1t']:.2f} ({r['b1_p90_ms_1t']:.2f})",
+        "b1 CPU ms, 1 thread": lambda r: f"{r['b1_cpu_ms_1t']:.2f}",
+        "b1 ms, 2 threads": lambda r: f"{r['b1_ms_2t']:.2f} ({r['b1_p90_ms_2t']:.2f})",
+        "eager b1 CPU ms": lambda r: f"{r['b1_eager_cpu_ms_1t']:.2f}",
+        "windows/s b64, 1 / 2 threads": lambda r: (
+            f"{r['b64_windows_per_s_1t']:.0f} / {r['b64_windows_per_s_2t']:.0f}"
+        ),
+        "scoring peak RSS MB (over import)": lambda r: (
+            f"{r['scoring_peak_rss_mb']:.0f} ({r['scoring_rss_over_import_mb']:.0f})"
+        ),
+        "train windows/s b256": lambda r: f"{r['train_windows_per_s_2t']:.0f}",
+        "training peak RSS MB": lambda r: f"{r['training_peak_rss_mb']:.0f}",
+    }
+    return "\n".join(lines + markdown_table(columns, rows)) + "\n"
 
 
 def _cpu_name() -> str:

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from timing import time_blocks  # benchmarks/timing.py, beside this script
+from timing import markdown_table, time_blocks  # benchmarks/timing.py, beside this script
 from tqdm import tqdm
 
 from rcnf_gym.envs.libero_env import NOOP_ACTION, LiberoEnv
@@ -69,18 +69,19 @@ def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
 
 
 def to_markdown(rows: list[dict]) -> str:
-    lines = [
-        "| task | raw LIBERO steps/s | geometry steps/s | overhead | added work per step | segmentation steps/s | overhead | reset s |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['task']} | {r['raw_steps_per_s']:.1f} | {r['geometry_steps_per_s']:.1f} | "
-            f"{100 * r['geometry_overhead']:+.1f}% | {r['added_ms_per_step']:.2f} ms "
-            f"({100 * r['added_share_of_raw_step']:.1f}%) | {r['segmentation_steps_per_s']:.1f} | "
-            f"{100 * r['segmentation_overhead']:+.1f}% | {r['reset_s']:.3f} |"
-        )
-    return "\n".join(lines) + "\n"
+    columns = {
+        "task": lambda r: str(r["task"]),
+        "raw LIBERO steps/s": lambda r: f"{r['raw_steps_per_s']:.1f}",
+        "geometry steps/s": lambda r: f"{r['geometry_steps_per_s']:.1f}",
+        "geometry overhead": lambda r: f"{100 * r['geometry_overhead']:+.1f}%",
+        "added work per step": lambda r: (
+            f"{r['added_ms_per_step']:.2f} ms ({100 * r['added_share_of_raw_step']:.1f}%)"
+        ),
+        "segmentation steps/s": lambda r: f"{r['segmentation_steps_per_s']:.1f}",
+        "segmentation overhead": lambda r: f"{100 * r['segmentation_overhead']:+.1f}%",
+        "reset s": lambda r: f"{r['reset_s']:.3f}",
+    }
+    return "\n".join(markdown_table(columns, rows)) + "\n"
 
 
 def main() -> None:

@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from timing import markdown_table  # benchmarks/timing.py, beside this script
 
 OUT = Path(__file__).parent / "results"
 TASKS = [f"task_{i}" for i in range(10)]
@@ -156,19 +157,17 @@ def measure(run, n_episodes: int, repeats: int) -> list[dict]:
 
 def _table(title: str, rows: list[dict]) -> list[str]:
     key = "warm_episodes_per_min" if rows[0]["warm_episodes_per_min"] else "cold_episodes_per_min"
-    lines = [
-        f"**{title}**",
-        "",
-        f"| backend | episodes | start-up | cold: episodes/min | warm: episodes/min | speed-up ({key[:4]}) |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        warm = r["warm_episodes_per_min"]
-        lines.append(
-            f"| {r['backend']} | {r['episodes']} | {r['start_s']:.1f} s | {r['cold_episodes_per_min']:.1f} | "
-            f"{'-' if warm is None else f'{warm:.1f}'} | {r[key] / rows[0][key]:.2f}x |"
-        )
-    return [*lines, ""]
+    columns = {
+        "backend": lambda r: str(r["backend"]),
+        "episodes": lambda r: str(r["episodes"]),
+        "start-up": lambda r: f"{r['start_s']:.1f} s",
+        "cold: episodes/min": lambda r: f"{r['cold_episodes_per_min']:.1f}",
+        "warm: episodes/min": lambda r: (
+            "-" if r["warm_episodes_per_min"] is None else f"{r['warm_episodes_per_min']:.1f}"
+        ),
+        f"speed-up ({key[:4]})": lambda r: f"{r[key] / rows[0][key]:.2f}x",
+    }
+    return [f"**{title}**", "", *markdown_table(columns, rows), ""]
 
 
 def main() -> None:

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from timing import time_blocks  # benchmarks/timing.py, beside this script
+from timing import markdown_table, time_blocks  # benchmarks/timing.py, beside this script
 
 from rcnf_gym.eval.evaluate import checkpoint_path
 from rcnf_gym.wrappers import RCNFMonitorWrapper
@@ -111,16 +111,14 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     stem = args.name or "monitor_overhead" + ("_fetch" if args.env == "fetch" else "")
     (OUT / f"{stem}.json").write_text(json.dumps(rows, indent=2))
-    lines = [
-        "| detector | plain steps/s | monitored steps/s | overhead | score latency (batch 1) |",
-        "|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['detector']} | {r['plain_steps_per_s']:.1f} | {r['steps_per_s']:.1f} | "
-            f"{100 * r['overhead']:+.1f}% | {r['window_latency_ms']:.2f} ms |"
-        )
-    table = "\n".join(lines) + "\n"
+    columns = {
+        "detector": lambda r: str(r["detector"]),
+        "plain steps/s": lambda r: f"{r['plain_steps_per_s']:.1f}",
+        "monitored steps/s": lambda r: f"{r['steps_per_s']:.1f}",
+        "overhead": lambda r: f"{100 * r['overhead']:+.1f}%",
+        "score latency (batch 1)": lambda r: f"{r['window_latency_ms']:.2f} ms",
+    }
+    table = "\n".join(markdown_table(columns, rows)) + "\n"
     (OUT / f"{stem}.md").write_text(table)
     print(table)
 

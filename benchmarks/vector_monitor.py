@@ -16,7 +16,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-from timing import time_blocks  # benchmarks/timing.py, beside this script
+from timing import markdown_table, time_blocks  # benchmarks/timing.py, beside this script
 
 import rcnf_gym  # noqa: F401  (registers the ids)
 from rcnf_gym.eval.evaluate import checkpoint_path
@@ -74,12 +74,13 @@ def main() -> None:
             env.close()
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "vector_monitor.json").write_text(json.dumps(rows, indent=2))
-    lines = ["| sub-envs | stack | env steps/s | of plain |", "|---|---|---|---|"]
-    for r in rows:
-        lines.append(
-            f"| {r['num_envs']} | {r['stack']} | {r['env_steps_per_s']:.0f} | {r['relative']:.2f}x |"
-        )
-    table = "\n".join(lines) + "\n"
+    columns = {
+        "sub-envs": lambda r: str(r["num_envs"]),
+        "stack": lambda r: str(r["stack"]),
+        "env steps/s": lambda r: f"{r['env_steps_per_s']:.0f}",
+        "of plain": lambda r: f"{r['relative']:.2f}x",
+    }
+    table = "\n".join(markdown_table(columns, rows)) + "\n"
     (OUT / "vector_monitor.md").write_text(table)
     print(table)
 

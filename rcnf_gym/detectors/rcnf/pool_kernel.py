@@ -28,7 +28,6 @@ SOURCE = Path(__file__).with_name("point_pool.cpp")
 NAME = "rcnf_point_pool"
 STALE_LOCK_S = 15 * 60
 _loaded: Any = None  # the module once built, False once it has failed
-_widths: dict[torch.dtype, int] = {}
 
 
 def _cpu_flags() -> set[str]:
@@ -134,6 +133,4 @@ def kernel_fits(
     kernel = load_kernel()
     if kernel is None:
         return False
-    if x.dtype not in _widths:
-        _widths[x.dtype] = int(kernel.width_multiple(x.dtype == torch.float64))
-    return weight.shape[0] % _widths[x.dtype] == 0
+    return weight.shape[0] % int(kernel.width_multiple(x.dtype == torch.float64)) == 0

@@ -21,7 +21,6 @@ needs_compiler = pytest.mark.skipif(
 def fresh_loader(monkeypatch):
     """The loader as before its first call (the built module stays in torch's cache)."""
     monkeypatch.setattr(pool_kernel, "_loaded", None)
-    monkeypatch.setattr(pool_kernel, "_widths", {})
 
 
 @needs_compiler
