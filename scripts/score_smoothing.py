@@ -1,4 +1,5 @@
-"""Would a causal temporal aggregation of the per-window score raise frame-level AUC / AP? A diagnosis.
+"""Would a causal temporal aggregation of the per-window score, or one score scale for every task,
+raise frame-level AUC / AP? A diagnosis.
 
     python scripts/score_smoothing.py --model runs/rcnf_per_task_h64 \
         --val runs/val_eval data/libero_anomaly10_val.h5 --test runs/eval data/libero_anomaly10.h5
@@ -8,6 +9,10 @@ frame's score by the max or the mean of the last k scores (causal: what a monito
 and prints the pooled AUC / AP per anomaly type and their average, from ``evaluate``'s own
 ``summarize``. k = 1 is the detector itself: ``evaluate``'s Table 1. k is to be chosen on
 the validation rows; the test rows are only read for the chosen k.
+
+The ``margin`` row scores each frame by how far it is above its task's calibrated threshold
+(score - Upper_T): the pooled figures then rank frames as a per-task monitor's alarms do, whatever
+each task's own score level (the per-task figures do not change). ``--model`` takes several runs.
 """
 
 from __future__ import annotations
@@ -42,32 +47,47 @@ def smoothed(episodes: list[EpisodeScores], k: int, how: str) -> list[EpisodeSco
     return [replace(e, scores=causal(e.scores, k, how)) for e in episodes]
 
 
+def threshold_margin(episodes: list[EpisodeScores]) -> list[EpisodeScores]:
+    """Each frame's score minus its episode's (task's) threshold; the threshold becomes 0.
+
+    >>> e = EpisodeScores("e", "t", "", np.array([1.0, 4.0]), np.zeros(2), threshold=3.0)
+    >>> threshold_margin([e])[0].scores.tolist()
+    [-2.0, 1.0]
+    """
+    return [replace(e, scores=e.scores - e.threshold, threshold=0.0) for e in episodes]
+
+
+def row(label: str, result: dict) -> str:
+    cells = "  ".join(
+        f"{kind} {result[kind]['auc']:.3f}/{result[kind]['ap']:.3f}" for kind in KINDS if kind in result
+    )
+    return f"{label}: {cells}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--model", default="runs/rcnf_per_task_h64")
+    parser.add_argument("--model", nargs="+", default=["runs/rcnf_per_task_h64"])
     parser.add_argument("--val", nargs=2, metavar=("EVAL_DIR", "BENCHMARK"), required=True)
     parser.add_argument("--test", nargs=2, metavar=("EVAL_DIR", "BENCHMARK"), default=None)
     args = parser.parse_args()
-    detector = load(checkpoint_path(args.model))
-    warmup = detector_window(detector) - 1
     sets = {"val": args.val} | ({"test": args.test} if args.test else {})
-    for split, (eval_dir, bench) in sets.items():
-        try:
-            cached = cached_scores(args.model, bench, eval_dir)
-        except FileNotFoundError as err:
-            raise SystemExit(f"error: {err}") from None
-        episodes = list(score_benchmark(detector, bench, cached=cached))
-        for how in ("max", "mean"):
-            for k in KS:
-                result = summarize(smoothed(episodes, k, how), warmup)
-                cells = "  ".join(
-                    f"{kind} {result[kind]['auc']:.3f}/{result[kind]['ap']:.3f}"
-                    for kind in KINDS
-                    if kind in result
-                )
-                print(f"{split} {how:4s} k={k:2d}: {cells}", flush=True)
+    for model in args.model:
+        detector = load(checkpoint_path(model))
+        warmup = detector_window(detector) - 1
+        for split, (eval_dir, bench) in sets.items():
+            try:
+                cached = cached_scores(model, bench, eval_dir)
+            except FileNotFoundError as err:
+                raise SystemExit(f"error: {err}") from None
+            episodes = list(score_benchmark(detector, bench, cached=cached))
+            for how in ("max", "mean"):
+                for k in KS:
+                    result = summarize(smoothed(episodes, k, how), warmup)
+                    print(row(f"{model} {split} {how:4s} k={k:2d}", result), flush=True)
+            if all(np.ndim(e.threshold) == 0 for e in episodes):  # FailDetect's band has no one level
+                print(row(f"{model} {split} margin     ", summarize(threshold_margin(episodes), warmup)))
 
 
 if __name__ == "__main__":
