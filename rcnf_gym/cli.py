@@ -335,10 +335,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--every", type=int, default=10, help="render every k-th frame")
     p.set_defaults(func=_show_episode)
 
-    from rcnf_gym.detectors.rcnf.cli import add_calibrate_parser, add_train_parser
+    from rcnf_gym.detectors.rcnf.cli import add_calibrate_parser, add_reference_parser, add_train_parser
 
     add_train_parser(sub)
     add_calibrate_parser(sub)
+    add_reference_parser(sub)
     from rcnf_gym.detectors.baseline_cli import add_train_baseline_parser
 
     add_train_baseline_parser(sub)

@@ -116,13 +116,18 @@ class HDF5WindowDataset:
 
 
 def open_window_splits(
-    path: str | Path, window: int = DEFAULT_WINDOW, stride: int = 1, tasks: Sequence[str] | None = None
+    path: str | Path,
+    window: int = DEFAULT_WINDOW,
+    stride: int = 1,
+    tasks: Sequence[str] | None = None,
+    pad_start: bool = False,
 ) -> dict[str, HDF5WindowDataset]:
     """The ``train``, ``val``, ``calib1`` and ``calib2`` windows of a demonstrations file.
 
     Splits are by init-state id (recorded in each episode), so no two splits share an episode;
     the ``test`` split (the benchmark's init states) is never among them. ``tasks`` (task names)
-    keeps only those tasks; by default every task in the file.
+    keeps only those tasks; by default every task in the file. ``pad_start``: windows end at every
+    frame from the first on, padded as a monitor pads them (see :class:`HDF5WindowDataset`).
     """
     from rcnf_gym.data.collect import DEMO_SPLITS
 
@@ -131,7 +136,10 @@ def open_window_splits(
         missing = [t for t in tasks if t not in present]
         if missing:
             raise ValueError(f"{str(path)!r} has no episodes of tasks {missing}; it has {sorted(present)}")
-    out = {name: HDF5WindowDataset(path, window, stride, splits=[name], tasks=tasks) for name in DEMO_SPLITS}
+    out = {
+        name: HDF5WindowDataset(path, window, stride, splits=[name], tasks=tasks, pad_start=pad_start)
+        for name in DEMO_SPLITS
+    }
     empty = [name for name, ds in out.items() if len(ds) == 0]
     if "train" in empty:
         raise ValueError(f"{str(path)!r} has no training windows (split 'train' is empty)")

@@ -33,6 +33,7 @@ _REGISTRY["faildetect"] = "rcnf_gym.detectors.faildetect.detector:FailDetectDete
 _REGISTRY["mahalanobis"] = "rcnf_gym.detectors.baselines:MahalanobisDetector"
 _REGISTRY["knn"] = "rcnf_gym.detectors.baselines:KNNDetector"
 _REGISTRY["per_task"] = "rcnf_gym.detectors.per_task:PerTaskDetector"
+_REGISTRY["state_referenced"] = "rcnf_gym.detectors.state_reference:StateReferencedDetector"
 
 
 class CheckpointError(ValueError):

@@ -98,6 +98,9 @@ def test_splits_never_share_an_episode(tmp_path):
         for b in names:
             if a != b:
                 assert not names[a] & names[b]
+    assert len(splits["train"]) == 3 * (15 - 11)  # windows end at frames 11..14
+    padded = open_window_splits(path, window=12, stride=1, pad_start=True)
+    assert len(padded["train"]) == 3 * 15  # and at every frame, padded, as a monitor sees them
 
 
 def test_splits_leave_out_the_test_split_and_keep_only_the_tasks_asked_for(tmp_path):

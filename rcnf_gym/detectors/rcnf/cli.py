@@ -1,4 +1,5 @@
-"""``rcnf-gym train`` and ``rcnf-gym calibrate``: argparse subcommands for RC-NF.
+"""``rcnf-gym train``, ``rcnf-gym calibrate`` and ``rcnf-gym reference``: argparse subcommands for RC-NF
+(``calibrate`` and ``reference`` take any detector).
 
 ``rcnf_gym/cli.py`` adds them with ``add_train_parser(subparsers)`` / ``add_calibrate_parser(subparsers)``
 and runs ``args.func(args)`` (an exit code). Both read the demonstrations through
@@ -87,6 +88,26 @@ def add_calibrate_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+def add_reference_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``reference``: a detector's score relative to the normal score of similar robot states."""
+    p = subparsers.add_parser(
+        "reference",
+        help="score a detector relative to the normal score of similar robot states",
+        description="Wrap a trained detector (any kind) in a StateReferencedDetector: each window's "
+        "score minus the mean score of the K calibration windows of its task with the closest robot "
+        "state. The calib1/calib2 windows become the reference, and the thresholds are set on their "
+        "referenced scores (each window against its task's other episodes). Writes OUT/model.pt.",
+    )
+    p.add_argument("--detector", type=Path, required=True, help="run directory (with model.pt) or checkpoint")
+    p.add_argument("--data", type=Path, required=True, help="HDF5 demonstrations file (calib1, calib2)")
+    p.add_argument("--k", type=int, default=5, help="neighbours averaged (default: 5)")
+    p.add_argument("--stride", type=int, default=1)
+    p.add_argument("--out", type=Path, required=True, help="run directory (writes OUT/model.pt) or .pt file")
+    add_calibration_arguments(p)
+    p.set_defaults(func=run_reference)
+    return p
+
+
 def add_calibration_arguments(p: argparse.ArgumentParser) -> None:
     """``--alpha``, ``--level`` and ``--split-calibration``: how thresholds come from calib1/calib2."""
     p.add_argument("--alpha", type=float, default=0.05, help="calibration level (default: 0.05)")
@@ -136,12 +157,14 @@ def task_names(spec: str | None) -> list[str] | None:
     return [ALL_TASKS[i].name for i in parse_tasks(spec)]
 
 
-def _splits(path: Path, window: int, stride: int, tasks: list[str] | None = None) -> Mapping[str, Any]:
+def _splits(
+    path: Path, window: int, stride: int, tasks: list[str] | None = None, pad_start: bool = False
+) -> Mapping[str, Any]:
     from rcnf_gym.data.demos import open_window_splits
 
     if not path.is_file():
         raise SystemExit(f"error: no demonstrations file at {str(path)!r} (make one with `rcnf-gym collect`)")
-    return open_window_splits(path, window, stride, tasks=tasks)
+    return open_window_splits(path, window, stride, tasks=tasks, pad_start=pad_start)
 
 
 def print_thresholds(det: Any) -> None:
@@ -225,6 +248,25 @@ def train_rcnf(args: argparse.Namespace, splits: Mapping[str, Any], out: Path) -
         else:
             print("not calibrated: the data has no calib1/calib2 windows (run `rcnf-gym calibrate` later)")
     return det
+
+
+def run_reference(args: argparse.Namespace) -> int:
+    from rcnf_gym.detectors import load
+    from rcnf_gym.detectors.state_reference import StateReferencedDetector
+    from rcnf_gym.eval.evaluate import checkpoint_path
+
+    det = StateReferencedDetector(load(checkpoint_path(args.detector)), k=args.k)
+    # every frame's window, padded at the start as the monitor and `evaluate` pad it: the reference
+    # must know what the first frames of an episode look like too
+    splits = _splits(args.data, det.window, args.stride, getattr(det.base, "tasks", None), pad_start=True)
+    empty = [k for k in ("calib1", "calib2") if not len(splits.get(k, ()))]
+    if empty:
+        raise SystemExit(f"error: {str(args.data)!r} has no windows in split(s) {empty}: cannot reference")
+    calibrate_from_args(det, splits, args)
+    out = det.save(checkpoint_path(args.out))
+    print_thresholds(det)
+    print(f"wrote {out}")
+    return 0
 
 
 def run_calibrate(args: argparse.Namespace) -> int:

@@ -1,0 +1,272 @@
+"""``StateReferencedDetector``: any detector's score, relative to the normal score of similar robot states.
+
+Why: a detector's raw score also says how predictable a phase of the task is. RC-NF's NLL of a normal
+retreat (an open gripper moving away while a released object settles) is as high as that of a
+Gripper Open anomaly during transport, so a threshold-free ranking over whole episodes (frame-level
+AUC / AP) and a static threshold both mix them up. This wrapper subtracts from each window's score
+the mean score of the ``k`` calibration windows of its task whose robot state is closest (the
+window's last robot state and its change over the window, standardised per task): what is left is
+how much more anomalous the window looks than normal windows did *in that situation*. It is the
+robot-state analogue of FailDetect's time-varying band, computed from normal episodes only.
+
+:meth:`calibrate` keeps the calibration windows as the reference and sets the thresholds on their
+referenced scores. Each calibration window is referenced against the *other* episodes (with
+``pooled=False``, the paper's split: the reference is calib1, the thresholds come from calib2), so a
+window is never compared with itself.
+
+>>> import numpy as np
+>>> from rcnf_gym.data.windows import ArrayWindowDataset
+>>> from rcnf_gym.detectors.baselines import KNNDetector
+>>> rng = np.random.default_rng(0)
+>>> def windows(n):
+...     return ArrayWindowDataset(rng.normal(size=(n, 4, 3, 2)), rng.normal(size=(n, 4, 16)),
+...                               ["a"] * n, episode=np.arange(n) // 5)
+>>> det = StateReferencedDetector(KNNDetector(k=3).fit(windows(40)), k=5)
+>>> thresholds = det.calibrate(windows(30), windows(30), alpha=0.2)
+>>> det.score(windows(2).get_batch([0, 1])).shape
+(2,)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from rcnf_gym.data.windows import WindowDataset, check_batch, iter_batches
+from rcnf_gym.detectors.base import CheckpointError, Detector, _resolve, checked_checkpoint
+
+
+def state_features(robot_state: Any) -> np.ndarray:
+    """What a window is referenced by: its last robot state and that state's change over the window.
+
+    >>> state_features(np.arange(12.0).reshape(1, 3, 4)).tolist()
+    [[8.0, 9.0, 10.0, 11.0, 8.0, 8.0, 8.0, 8.0]]
+    """
+    if hasattr(robot_state, "detach"):
+        robot_state = robot_state.detach().cpu().numpy()
+    rs = np.asarray(robot_state, dtype=np.float64)
+    if rs.ndim != 3:
+        raise ValueError(f"robot_state must have shape (B, T, D); got {rs.shape}")
+    return np.concatenate([rs[:, -1], rs[:, -1] - rs[:, 0]], axis=1)
+
+
+class _Reference:
+    """One task's normal windows: their standardised state features and their base scores."""
+
+    def __init__(self, features: np.ndarray, scores: np.ndarray) -> None:
+        self.features = np.asarray(features, dtype=np.float64)
+        self.scores = np.asarray(scores, dtype=np.float64)
+        self.center = self.features.mean(axis=0)
+        spread = self.features.std(axis=0)
+        self.scale = np.where(spread > 1e-9, spread, 1.0)  # a state that never changes: left as is
+        self._index = None
+
+    def _standard(self, features: np.ndarray) -> np.ndarray:
+        return (features - self.center) / self.scale
+
+    def level(self, features: np.ndarray, k: int) -> np.ndarray:
+        """The mean score of each query's ``k`` nearest reference windows."""
+        from sklearn.neighbors import NearestNeighbors
+
+        if self._index is None:
+            self._index = NearestNeighbors().fit(self._standard(self.features))
+        k = min(k, len(self.scores))
+        _, idx = self._index.kneighbors(self._standard(features), n_neighbors=k)
+        return self.scores[idx].mean(axis=1)
+
+    def level_without(self, features: np.ndarray, own: np.ndarray, groups: np.ndarray, k: int) -> np.ndarray:
+        """:meth:`level` of reference windows themselves, each against the other groups (episodes)."""
+        out = np.empty(len(features))
+        for group in np.unique(groups):
+            mine = own == group
+            others = groups != group
+            if not others.any():
+                raise ValueError(
+                    "referencing calibration windows against the other episodes needs at least two "
+                    f"episodes of a task; episode {group!r} is its task's only one"
+                )
+            sub = _Reference(self.features[others], self.scores[others])
+            sub.center, sub.scale = self.center, self.scale  # one standardisation for the task
+            out[mine] = sub.level(features[mine], k)
+        return out
+
+
+class StateReferencedDetector(Detector):
+    """``base``'s score minus the mean calibration score of the ``k`` windows with the closest robot state."""
+
+    kind = "state_referenced"
+
+    def __init__(self, base: Detector, k: int = 5) -> None:
+        from rcnf_gym.wrappers.monitor import detector_window
+
+        super().__init__()
+        if not isinstance(base, Detector):
+            raise TypeError(f"base must be a Detector; got {type(base).__name__}")
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
+            raise ValueError(f"k must be a positive int (neighbours averaged); got {k!r}")
+        self.base = base
+        self.k = int(k)
+        self.window = detector_window(base)
+        self.reference: dict[str, _Reference] = {}
+
+    @property
+    def tasks(self) -> list[str]:
+        """The base detector's tasks."""
+        return list(getattr(self.base, "tasks", None) or self.reference)
+
+    def resolve_task(self, task: str) -> str:
+        return self.base.resolve_task(task)
+
+    def fit(
+        self, train: WindowDataset, val: WindowDataset | None = None, **kw: Any
+    ) -> StateReferencedDetector:
+        """Train the base detector (the reference comes with :meth:`calibrate`)."""
+        self.base.fit(train, val, **kw)
+        return self
+
+    def score(self, batch: Mapping[str, Any]) -> np.ndarray:
+        """Each window's base score minus its task's normal level at that robot state, float64 ``(B,)``."""
+        check_batch(batch, window=self.window)
+        if not self.reference:
+            raise RuntimeError("StateReferencedDetector has no reference yet: call calibrate(s1, s2) first")
+        scores = np.asarray(self.base.score(batch), dtype=np.float64).copy()
+        features = state_features(batch["robot_state"])
+        keys = np.array([self.resolve_task(t) for t in batch["task"]], dtype=object)
+        for key in dict.fromkeys(keys):
+            if key not in self.reference:
+                raise KeyError(
+                    f"no reference windows for task {key!r}; referenced tasks: {sorted(self.reference)}"
+                )
+            idx = np.flatnonzero(keys == key)
+            scores[idx] -= self.reference[key].level(features[idx], self.k)
+        return scores
+
+    def _windows(self, dataset: WindowDataset, batch_size: int, prefix: str) -> dict[str, Any]:
+        """Base scores, state features, task keys and episode ids (``None`` if absent) of ``dataset``."""
+        scores, features, tasks, episodes = [], [], [], []
+        for batch in iter_batches(dataset, batch_size):
+            scores.append(np.asarray(self.base.score(batch), dtype=np.float64))
+            features.append(state_features(batch["robot_state"]))
+            tasks += [self.resolve_task(t) for t in batch["task"]]
+            if episodes is not None and "episode" in batch:
+                episodes += [f"{prefix}/{e}" for e in np.asarray(batch["episode"]).ravel()]
+            else:
+                episodes = None
+        if not scores:
+            raise ValueError(f"calibration split {prefix} has no windows")
+        return {
+            "scores": np.concatenate(scores),
+            "features": np.concatenate(features),
+            "tasks": np.array(tasks, dtype=object),
+            "episodes": None if episodes is None else np.array(episodes, dtype=object),
+        }
+
+    def calibrate(
+        self,
+        s1: WindowDataset,
+        s2: WindowDataset,
+        alpha: float = 0.05,
+        batch_size: int = 256,
+        level: str = "episode",
+        pooled: bool | None = None,
+    ) -> dict[str, float]:
+        """Keep the calibration windows as each task's reference; set Upper_T on their referenced scores.
+
+        ``pooled`` (default): both splits are the reference and give the deviations, each window
+        referenced against its task's other episodes. ``pooled=False``: calib1 is the reference,
+        calib2's referenced scores give the deviations. ``alpha`` and ``level`` as in
+        :meth:`Detector.calibrate`.
+        """
+        from rcnf_gym.detectors.calibration import task_thresholds
+
+        if level not in ("episode", "window"):
+            raise ValueError(f"level={level!r}; expected 'episode' or 'window'")
+        pooled = True if pooled is None else bool(pooled)
+        parts = [self._windows(s, batch_size, name) for s, name in ((s1, "s1"), (s2, "s2"))]
+        if pooled:
+            ref = {key: np.concatenate([p[key] for p in parts]) for key in ("scores", "features", "tasks")}
+            episodes = [p["episodes"] for p in parts]
+            if any(e is None for e in episodes):
+                raise ValueError(
+                    "pooled calibration references each window against its task's other episodes, so "
+                    "the windows need their 'episode' id (HDF5WindowDataset and "
+                    "ArrayWindowDataset.from_episodes give it); or pass pooled=False"
+                )
+            ref["episodes"] = np.concatenate(episodes)
+            judged = ref
+        else:
+            ref, judged = parts
+        only1, only2 = (
+            sorted(set(ref["tasks"]) - set(judged["tasks"])),
+            sorted(set(judged["tasks"]) - set(ref["tasks"])),
+        )
+        if only1 or only2:
+            raise ValueError(
+                f"each task needs windows in both splits; only in S1: {only1}, only in S2: {only2}"
+            )
+        self.reference = {}
+        margins = np.empty(len(judged["scores"]))
+        for task in dict.fromkeys(ref["tasks"]):
+            mine = ref["tasks"] == task
+            reference = _Reference(ref["features"][mine], ref["scores"][mine])
+            self.reference[str(task)] = reference
+            out = judged["tasks"] == task
+            if pooled:
+                levels = reference.level_without(
+                    judged["features"][out], judged["episodes"][out], ref["episodes"][mine], self.k
+                )
+            else:
+                levels = reference.level(judged["features"][out], self.k)
+            margins[out] = judged["scores"][out] - levels
+        if level == "episode" and judged["episodes"] is None:
+            raise ValueError(
+                "level='episode' needs each calibration window's 'episode' id; pass level='window' "
+                "to calibrate per window"
+            )
+        tasks = list(judged["tasks"])
+        episodes = None if level == "window" else list(judged["episodes"])
+        self.thresholds = task_thresholds(margins, tasks, margins, tasks, alpha=alpha, episodes_s2=episodes)
+        self.calibration = {
+            "alpha": float(alpha),
+            "level": level,
+            "pooled": pooled,
+            "n_s1": len(s1),
+            "n_s2": len(s2),
+            "reference": "state",
+            "k": self.k,
+        }
+        if episodes is not None:
+            self.calibration["n_episodes"] = len(set(episodes))
+        return dict(self.thresholds)
+
+    def checkpoint(self) -> dict[str, Any]:
+        import torch
+
+        return {
+            "config": {"k": self.k, "window": self.window},
+            "state_dict": {},
+            "base": self.base.full_checkpoint(),
+            "reference": {
+                task: {
+                    "features": torch.from_numpy(np.ascontiguousarray(ref.features)),
+                    "scores": torch.from_numpy(np.ascontiguousarray(ref.scores)),
+                }
+                for task, ref in self.reference.items()
+            },
+        }
+
+    @classmethod
+    def from_checkpoint(cls, ckpt: Mapping[str, Any]) -> StateReferencedDetector:
+        base, reference = ckpt.get("base"), ckpt.get("reference")
+        if not isinstance(reference, Mapping):
+            raise CheckpointError("a 'state_referenced' checkpoint needs a 'reference' mapping")
+        base = checked_checkpoint(base, "its base detector")
+        det = cls(_resolve(base["kind"]).from_checkpoint(base), k=int(ckpt["config"]["k"]))
+        det.reference = {
+            str(task): _Reference(np.asarray(ref["features"]), np.asarray(ref["scores"]))
+            for task, ref in reference.items()
+        }
+        det._restore_common(ckpt)
+        return det
