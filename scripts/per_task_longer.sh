@@ -9,7 +9,8 @@
 #
 # Outputs: runs/rcnf_per_task_e96 (width 64, 96 epochs), runs/rcnf_per_task_e96_h128 (tasks 2, 4, 7
 # at width 128), runs/rcnf_per_task_e96_h128_on_2_4_7 (those three swapped in), runs/val_eval12 and
-# runs/eval12 (results.json, results.md), runs/rcnf_per_task_val12 (the validation choice).
+# runs/eval12 (results.json, results.md), runs/rcnf_per_task_val12 (the validation choice), and each
+# RUN_ref beside its RUN: the score relative to similar robot states (`rcnf-gym reference`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
@@ -44,9 +45,14 @@ for k in mahalanobis knn; do
   [[ -f runs/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
 done
 
+say "scores relative to similar robot states (rcnf-gym reference)"
+reference() { [[ -f ${1}_ref/model.pt ]] || rcnf-gym reference --detector "$1" --data "$DEMOS" --out "${1}_ref"; }
+for run in runs/mahalanobis runs/knn "$E96"; do reference "$run"; done
+REFS=(runs/mahalanobis_ref runs/knn_ref)
+
 say "validation and test, width 64"
-evaluate "$VAL_BENCH" runs/val_eval12 "$E96" runs/mahalanobis runs/knn
-evaluate "$BENCH" runs/eval12 "$E96" runs/mahalanobis runs/knn
+evaluate "$VAL_BENCH" runs/val_eval12 "$E96" "${E96}_ref" runs/mahalanobis runs/knn "${REFS[@]}"
+evaluate "$BENCH" runs/eval12 "$E96" "${E96}_ref" runs/mahalanobis runs/knn "${REFS[@]}"
 
 say "width 128 on tasks $WIDE_TASKS"
 train_wide() {
@@ -77,6 +83,7 @@ evaluate "$VAL_BENCH" runs/val_eval12 "$E96" "$MIX" runs/mahalanobis runs/knn
 [[ -f $CHOSEN/model.pt ]] || python scripts/choose_per_task.py --results runs/val_eval12/results.json \
     --candidates "$E96" "$MIX" --out "$CHOSEN"
 
-say "test: the validation choice"
-evaluate "$BENCH" runs/eval12 "$E96" "$CHOSEN" runs/mahalanobis runs/knn
+say "test: the validation choice, raw and referenced"
+reference "$CHOSEN"
+evaluate "$BENCH" runs/eval12 "$E96" "${E96}_ref" "$CHOSEN" "${CHOSEN}_ref" runs/mahalanobis runs/knn "${REFS[@]}"
 say "done"

@@ -178,3 +178,39 @@ def test_bad_input_is_refused(toy_windows):
         StateReferencedDetector(base, k=2).calibrate(only, other, pooled=False)
     with pytest.raises(ValueError, match="level='nope'; expected 'episode' or 'window'"):
         det.calibrate(windows, windows, level="nope")
+
+
+def test_in_the_monitor_its_score_is_the_monitors_and_a_jump_is_caught():
+    from monitor_standins import Jump
+
+    from rcnf_gym.wrappers import RCNFMonitorWrapper
+
+    rng = np.random.default_rng(0)
+
+    def normal_episode(seed):  # Jump's frames without the jump, with a little noise on the points
+        env = Jump(jump_at=10**6, length=12)
+        frames = [env.reset(seed=seed)[0]] + [env.step(np.zeros(7))[0] for _ in range(11)]
+        points = np.stack([f["points"] for f in frames]) + rng.normal(0, 0.01, (12, 4, 2))
+        states = np.stack([f["robot_state"] for f in frames])
+        return {"points": points, "robot_state": states, "task": "TASK_A", "episode": seed}
+
+    def windows(seeds):
+        return ArrayWindowDataset.from_episodes([normal_episode(s) for s in seeds], window=4, pad_start=True)
+
+    det = StateReferencedDetector(KNNDetector(k=2).fit(windows(range(4))), k=3)
+    det.calibrate(windows([4, 5, 6]), windows([7, 8, 9]), level="window", alpha=0.1)
+    env = RCNFMonitorWrapper(Jump(jump_at=6, length=12), det)
+    frames, infos = [], []
+    obs, info = env.reset(seed=0)
+    for _ in range(9):
+        frames.append(obs)
+        infos.append(info)
+        obs, *_, info = env.step(np.zeros(7))
+    assert [i["anomaly_detected"] for i in infos].index(True) == 6  # the jump's frame
+    last = {
+        "points": np.stack([f["points"] for f in frames[-4:]])[None],
+        "robot_state": np.stack([f["robot_state"] for f in frames[-4:]])[None],
+        "task": ["TASK_A"],
+    }
+    assert infos[-1]["anomaly_score"] == pytest.approx(float(det.score(last)[0]))
+    assert infos[-1]["anomaly_threshold"] == det.thresholds["TASK_A"]
