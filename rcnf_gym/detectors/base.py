@@ -113,6 +113,17 @@ def checked_checkpoint(ckpt: Any, where: str, kind: str | None = None) -> dict[s
     return dict(ckpt)
 
 
+def calibration_mode(level: str, pooled: bool | None) -> bool:
+    """Check ``calibrate``'s ``level``; ``pooled`` with its default (``None``: pooled).
+
+    >>> calibration_mode("episode", None), calibration_mode("window", False)
+    (True, False)
+    """
+    if level not in ("episode", "window"):
+        raise ValueError(f"level={level!r}; expected 'episode' or 'window'")
+    return True if pooled is None else bool(pooled)
+
+
 def load(path: str | os.PathLike) -> Detector:
     """Load any detector checkpoint, dispatching on its ``kind``.
 
@@ -216,9 +227,7 @@ class Detector(abc.ABC):
         """
         from rcnf_gym.detectors.calibration import task_thresholds
 
-        if level not in ("episode", "window"):
-            raise ValueError(f"level={level!r}; expected 'episode' or 'window'")
-        pooled = True if pooled is None else bool(pooled)
+        pooled = calibration_mode(level, pooled)
         sc1, t1, e1 = self._score_windows(s1, batch_size)
         sc2, t2, e2 = self._score_windows(s2, batch_size)
         if level == "window":

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from rcnf_gym.data.windows import WindowDataset, check_batch, iter_batches
-from rcnf_gym.detectors.base import CheckpointError, Detector, _resolve, checked_checkpoint
+from rcnf_gym.detectors.base import CheckpointError, Detector, _resolve, calibration_mode, checked_checkpoint
 
 
 def state_features(robot_state: Any) -> np.ndarray:
@@ -145,22 +145,17 @@ class StateReferencedDetector(Detector):
 
     def _windows(self, dataset: WindowDataset, batch_size: int, prefix: str) -> dict[str, Any]:
         """Base scores, state features, task keys and episode ids (``None`` if absent) of ``dataset``."""
-        scores, features, tasks, episodes = [], [], [], []
-        for batch in iter_batches(dataset, batch_size):
-            scores.append(np.asarray(self.base.score(batch), dtype=np.float64))
-            features.append(state_features(batch["robot_state"]))
-            tasks += [self.resolve_task(t) for t in batch["task"]]
-            if episodes is not None and "episode" in batch:
-                episodes += [f"{prefix}/{e}" for e in np.asarray(batch["episode"]).ravel()]
-            else:
-                episodes = None
-        if not scores:
+        scores, tasks, episodes = self.base._score_windows(dataset, batch_size)
+        if not len(scores):
             raise ValueError(f"calibration split {prefix} has no windows")
+        features = [state_features(batch["robot_state"]) for batch in iter_batches(dataset, batch_size)]
         return {
-            "scores": np.concatenate(scores),
+            "scores": scores,
             "features": np.concatenate(features),
             "tasks": np.array(tasks, dtype=object),
-            "episodes": None if episodes is None else np.array(episodes, dtype=object),
+            "episodes": None
+            if episodes is None
+            else np.array([f"{prefix}/{e}" for e in episodes], dtype=object),
         }
 
     def calibrate(
@@ -181,9 +176,7 @@ class StateReferencedDetector(Detector):
         """
         from rcnf_gym.detectors.calibration import task_thresholds
 
-        if level not in ("episode", "window"):
-            raise ValueError(f"level={level!r}; expected 'episode' or 'window'")
-        pooled = True if pooled is None else bool(pooled)
+        pooled = calibration_mode(level, pooled)
         parts = [self._windows(s, batch_size, name) for s, name in ((s1, "s1"), (s2, "s2"))]
         if pooled:
             ref = {key: np.concatenate([p[key] for p in parts]) for key in ("scores", "features", "tasks")}
