@@ -55,26 +55,32 @@ def state_features(robot_state: Any) -> np.ndarray:
 class _Reference:
     """One task's normal windows: their standardised state features and their base scores."""
 
-    def __init__(self, features: np.ndarray, scores: np.ndarray) -> None:
+    CHUNK = 1024  # queries per distance matrix (1024 x ~5,000 reference windows: ~40 MB)
+
+    def __init__(self, features: np.ndarray, scores: np.ndarray, center=None, scale=None) -> None:
         self.features = np.asarray(features, dtype=np.float64)
         self.scores = np.asarray(scores, dtype=np.float64)
-        self.center = self.features.mean(axis=0)
-        spread = self.features.std(axis=0)
-        self.scale = np.where(spread > 1e-9, spread, 1.0)  # a state that never changes: left as is
-        self._index = None
+        if center is None:
+            center, spread = self.features.mean(axis=0), self.features.std(axis=0)
+            scale = np.where(spread > 1e-9, spread, 1.0)  # a state that never changes: left as is
+        self.center, self.scale = center, scale
+        self._points = self._standard(self.features)
+        self._norms = (self._points**2).sum(axis=1)
 
     def _standard(self, features: np.ndarray) -> np.ndarray:
         return (features - self.center) / self.scale
 
     def level(self, features: np.ndarray, k: int) -> np.ndarray:
-        """The mean score of each query's ``k`` nearest reference windows."""
-        from sklearn.neighbors import NearestNeighbors
-
-        if self._index is None:
-            self._index = NearestNeighbors().fit(self._standard(self.features))
+        """The mean score of each query's ``k`` nearest reference windows (Euclidean, standardised)."""
         k = min(k, len(self.scores))
-        _, idx = self._index.kneighbors(self._standard(features), n_neighbors=k)
-        return self.scores[idx].mean(axis=1)
+        queries = self._standard(np.asarray(features, dtype=np.float64))
+        out = np.empty(len(queries))
+        for start in range(0, len(queries), self.CHUNK):  # brute force: a few ms for ~5,000 windows
+            q = queries[start : start + self.CHUNK]
+            distance = self._norms[None, :] - 2.0 * q @ self._points.T  # |q|^2 left out: same order
+            nearest = np.argpartition(distance, k - 1, axis=1)[:, :k]
+            out[start : start + len(q)] = self.scores[nearest].mean(axis=1)
+        return out
 
     def level_without(self, features: np.ndarray, own: np.ndarray, groups: np.ndarray, k: int) -> np.ndarray:
         """:meth:`level` of reference windows themselves, each against the other groups (episodes)."""
@@ -87,8 +93,8 @@ class _Reference:
                     "referencing calibration windows against the other episodes needs at least two "
                     f"episodes of a task; episode {group!r} is its task's only one"
                 )
-            sub = _Reference(self.features[others], self.scores[others])
-            sub.center, sub.scale = self.center, self.scale  # one standardisation for the task
+            # the other episodes, standardised as the whole task is
+            sub = _Reference(self.features[others], self.scores[others], self.center, self.scale)
             out[mine] = sub.level(features[mine], k)
         return out
 
