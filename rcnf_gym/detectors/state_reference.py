@@ -7,7 +7,11 @@ AUC / AP) and a static threshold both mix them up. This wrapper subtracts from e
 the mean score of the ``k`` calibration windows of its task whose robot state is closest (the
 window's last robot state and its change over the window, standardised per task): what is left is
 how much more anomalous the window looks than normal windows did *in that situation*. It is the
-robot-state analogue of FailDetect's time-varying band, computed from normal episodes only.
+robot-state analogue of FailDetect's time-varying band, computed from normal episodes only. A
+window whose robot state is further from the reference than normal windows are (``reach``: that
+quantile of their k-th-neighbour distances) is in a situation the reference has not seen, and its
+level gives way to the task's median score: an unfamiliar robot state keeps its base score's
+evidence instead of borrowing the level of whatever phase happens to be nearest.
 
 :meth:`calibrate` keeps the calibration windows as the reference and sets the thresholds on their
 referenced scores. Each calibration window is referenced against the *other* episodes (with
@@ -53,38 +57,62 @@ def state_features(robot_state: Any) -> np.ndarray:
 
 
 class _Reference:
-    """One task's normal windows: their standardised state features and their base scores."""
+    """One task's normal windows: their standardised state features and their base scores.
+
+    ``reach``: the distance to the k-th nearest reference window within which normal windows lie
+    (a quantile, set by calibration). A query further away than that is in a robot state the
+    reference has not seen, whose local level says little; its level gives way to the task's
+    median score, fully at twice the reach and beyond about three times it.
+    """
 
     CHUNK = 1024  # queries per distance matrix (1024 x ~5,000 reference windows: ~40 MB)
 
-    def __init__(self, features: np.ndarray, scores: np.ndarray, center=None, scale=None) -> None:
+    def __init__(self, features, scores, center=None, scale=None, reach: float | None = None) -> None:
         self.features = np.asarray(features, dtype=np.float64)
         self.scores = np.asarray(scores, dtype=np.float64)
         if center is None:
             center, spread = self.features.mean(axis=0), self.features.std(axis=0)
             scale = np.where(spread > 1e-9, spread, 1.0)  # a state that never changes: left as is
         self.center, self.scale = center, scale
+        self.reach = reach
+        self.typical = float(np.median(self.scores))
         self._points = self._standard(self.features)
         self._norms = (self._points**2).sum(axis=1)
 
     def _standard(self, features: np.ndarray) -> np.ndarray:
         return (features - self.center) / self.scale
 
-    def level(self, features: np.ndarray, k: int) -> np.ndarray:
-        """The mean score of each query's ``k`` nearest reference windows (Euclidean, standardised)."""
+    def neighbours(self, features: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Each query's mean score over its ``k`` nearest reference windows, and its distance to the
+        k-th of them (Euclidean, standardised features; brute force: a few ms for ~5,000 windows)."""
         k = min(k, len(self.scores))
         queries = self._standard(np.asarray(features, dtype=np.float64))
-        out = np.empty(len(queries))
-        for start in range(0, len(queries), self.CHUNK):  # brute force: a few ms for ~5,000 windows
+        mean, reach = np.empty(len(queries)), np.empty(len(queries))
+        for start in range(0, len(queries), self.CHUNK):
             q = queries[start : start + self.CHUNK]
-            distance = self._norms[None, :] - 2.0 * q @ self._points.T  # |q|^2 left out: same order
-            nearest = np.argpartition(distance, k - 1, axis=1)[:, :k]
-            out[start : start + len(q)] = self.scores[nearest].mean(axis=1)
-        return out
+            squared = self._norms[None, :] - 2.0 * q @ self._points.T + (q**2).sum(axis=1)[:, None]
+            nearest = np.argpartition(squared, k - 1, axis=1)[:, :k]
+            mean[start : start + len(q)] = self.scores[nearest].mean(axis=1)
+            kth = np.take_along_axis(squared, nearest, axis=1).max(axis=1)
+            reach[start : start + len(q)] = np.sqrt(np.maximum(kth, 0.0))
+        return mean, reach
 
-    def level_without(self, features: np.ndarray, own: np.ndarray, groups: np.ndarray, k: int) -> np.ndarray:
-        """:meth:`level` of reference windows themselves, each against the other groups (episodes)."""
-        out = np.empty(len(features))
+    def blend(self, local: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        """The local level where the query is within reach, the task's median score far beyond it."""
+        if self.reach is None:
+            return local
+        trust = np.exp(-(np.maximum(distance / max(self.reach, 1e-12) - 1.0, 0.0) ** 2))
+        return trust * local + (1.0 - trust) * self.typical
+
+    def level(self, features: np.ndarray, k: int) -> np.ndarray:
+        """The normal score level at each query's robot state."""
+        return self.blend(*self.neighbours(features, k))
+
+    def neighbours_without(
+        self, features: np.ndarray, own: np.ndarray, groups: np.ndarray, k: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`neighbours` of reference windows themselves, each against the other groups (episodes)."""
+        mean, reach = np.empty(len(features)), np.empty(len(features))
         for group in np.unique(groups):
             mine = own == group
             others = groups != group
@@ -95,8 +123,8 @@ class _Reference:
                 )
             # the other episodes, standardised as the whole task is
             sub = _Reference(self.features[others], self.scores[others], self.center, self.scale)
-            out[mine] = sub.level(features[mine], k)
-        return out
+            mean[mine], reach[mine] = sub.neighbours(features[mine], k)
+        return mean, reach
 
 
 class StateReferencedDetector(Detector):
@@ -104,7 +132,7 @@ class StateReferencedDetector(Detector):
 
     kind = "state_referenced"
 
-    def __init__(self, base: Detector, k: int = 5) -> None:
+    def __init__(self, base: Detector, k: int = 5, reach: float | None = 0.9) -> None:
         from rcnf_gym.wrappers.monitor import detector_window
 
         super().__init__()
@@ -112,8 +140,11 @@ class StateReferencedDetector(Detector):
             raise TypeError(f"base must be a Detector; got {type(base).__name__}")
         if isinstance(k, bool) or not isinstance(k, int | np.integer) or k < 1:
             raise ValueError(f"k must be a positive int (neighbours averaged); got {k!r}")
+        if reach is not None and not 0.0 < reach < 1.0:
+            raise ValueError(f"reach must be a quantile in (0, 1), or None; got {reach!r}")
         self.base = base
         self.k = int(k)
+        self.reach = None if reach is None else float(reach)
         self.window = detector_window(base)
         self.reference: dict[str, _Reference] = {}
 
@@ -180,10 +211,17 @@ class StateReferencedDetector(Detector):
         calib2's referenced scores give the deviations. ``alpha`` and ``level`` as in
         :meth:`Detector.calibrate`.
         """
-        from rcnf_gym.detectors.calibration import task_thresholds
 
         pooled = calibration_mode(level, pooled)
         parts = [self._windows(s, batch_size, name) for s, name in ((s1, "s1"), (s2, "s2"))]
+        self._calibrate_on(parts, alpha, level, pooled)
+        self.calibration.update(n_s1=len(s1), n_s2=len(s2))
+        return dict(self.thresholds)
+
+    def _calibrate_on(self, parts: list[dict[str, Any]], alpha: float, level: str, pooled: bool) -> None:
+        """:meth:`calibrate` on the splits' scores and features (:meth:`_windows`)."""
+        from rcnf_gym.detectors.calibration import task_thresholds
+
         if pooled:
             ref = {key: np.concatenate([p[key] for p in parts]) for key in ("scores", "features", "tasks")}
             episodes = [p["episodes"] for p in parts]
@@ -213,12 +251,14 @@ class StateReferencedDetector(Detector):
             self.reference[str(task)] = reference
             out = judged["tasks"] == task
             if pooled:
-                levels = reference.level_without(
+                local, distance = reference.neighbours_without(
                     judged["features"][out], judged["episodes"][out], ref["episodes"][mine], self.k
                 )
             else:
-                levels = reference.level(judged["features"][out], self.k)
-            margins[out] = judged["scores"][out] - levels
+                local, distance = reference.neighbours(judged["features"][out], self.k)
+            if self.reach is not None:  # how far normal windows lie from the reference
+                reference.reach = float(np.quantile(distance, self.reach))
+            margins[out] = judged["scores"][out] - reference.blend(local, distance)
         if level == "episode" and judged["episodes"] is None:
             raise ValueError(
                 "level='episode' needs each calibration window's 'episode' id; pass level='window' "
@@ -231,26 +271,25 @@ class StateReferencedDetector(Detector):
             "alpha": float(alpha),
             "level": level,
             "pooled": pooled,
-            "n_s1": len(s1),
-            "n_s2": len(s2),
             "reference": "state",
             "k": self.k,
+            "reach": self.reach,
         }
         if episodes is not None:
             self.calibration["n_episodes"] = len(set(episodes))
-        return dict(self.thresholds)
 
     def checkpoint(self) -> dict[str, Any]:
         import torch
 
         return {
-            "config": {"k": self.k, "window": self.window},
+            "config": {"k": self.k, "reach": self.reach, "window": self.window},
             "state_dict": {},
             "base": self.base.full_checkpoint(),
             "reference": {
                 task: {
                     "features": torch.from_numpy(np.ascontiguousarray(ref.features)),
                     "scores": torch.from_numpy(np.ascontiguousarray(ref.scores)),
+                    "reach": ref.reach,
                 }
                 for task, ref in self.reference.items()
             },
@@ -262,9 +301,12 @@ class StateReferencedDetector(Detector):
         if not isinstance(reference, Mapping):
             raise CheckpointError("a 'state_referenced' checkpoint needs a 'reference' mapping")
         base = checked_checkpoint(base, "its base detector")
-        det = cls(_resolve(base["kind"]).from_checkpoint(base), k=int(ckpt["config"]["k"]))
+        config = ckpt["config"]
+        det = cls(_resolve(base["kind"]).from_checkpoint(base), k=int(config["k"]), reach=config.get("reach"))
         det.reference = {
-            str(task): _Reference(np.asarray(ref["features"]), np.asarray(ref["scores"]))
+            str(task): _Reference(
+                np.asarray(ref["features"]), np.asarray(ref["scores"]), reach=ref.get("reach")
+            )
             for task, ref in reference.items()
         }
         det._restore_common(ckpt)

@@ -43,7 +43,7 @@ def phase_windows(phases, bumps, episodes, rng, task="a"):
     """Windows whose robot state sits at ``phase`` (plus a little noise) and whose points sit at x = ``bump``."""
     n = len(phases)
     state = np.zeros((n, 4, 16))  # only the first number varies (the others never do: left unscaled)
-    state[:, :, 0] = np.asarray(phases, float)[:, None] + rng.normal(0, 0.01, (n, 4))
+    state[:, :, 0] = np.asarray(phases, float)[:, None] + rng.normal(0, 0.01, (n, 1))  # steady in a window
     points = np.zeros((n, 4, 3, 2))
     points[..., 0] = np.asarray(bumps, float)[:, None, None]
     return ArrayWindowDataset(points, state, [task] * n, episode=np.asarray(episodes))
@@ -64,7 +64,7 @@ def test_a_phases_own_level_is_taken_out():
     # calibration: 6 episodes, each with 10 windows in phase 0 and 10 in phase 10, no bump
     phases = np.tile(np.r_[np.zeros(10), np.full(10, 10.0)], 6)
     calib = phase_windows(phases, np.zeros(120), np.repeat(np.arange(6), 20), rng)
-    det = StateReferencedDetector(PhaseScore(), k=3)
+    det = StateReferencedDetector(PhaseScore(), k=3, reach=None)  # the local level only
     det.calibrate(calib, calib, alpha=0.2)
     # a normal phase-10 window against an anomalous (bump 3) phase-0 window
     test = phase_windows([10.0, 0.0], [0.0, 3.0], [0, 1], rng)
@@ -75,6 +75,25 @@ def test_a_phases_own_level_is_taken_out():
     assert referenced[1] > referenced[0]  # referenced, the anomaly comes first
     np.testing.assert_allclose(referenced, [0.0, 3.0], atol=0.05)
     assert det.thresholds["a"] < 1.0 < 3.0  # and the calibrated threshold lies between them
+
+
+def test_an_unseen_robot_state_falls_back_to_the_tasks_median_score():
+    rng = np.random.default_rng(2)
+    # phase 0 scores 0, phase 10 scores 10, phase 2 (a fifth of the windows) scores 1: median 1
+    phases = np.tile(np.r_[np.zeros(4), np.full(4, 10.0), np.full(2, 2.0)], 6)
+    calib = phase_windows(phases, np.where(phases == 2.0, -1.0, 0.0), np.repeat(np.arange(6), 10), rng)
+    det = StateReferencedDetector(PhaseScore(), k=3, reach=0.9)
+    det.calibrate(calib, calib, alpha=0.2)
+    reference = det.reference["a"]
+    assert reference.typical == pytest.approx(1.0, abs=0.05) and reference.reach > 0
+    test = phase_windows([10.0, 40.0], [0.0, 0.0], [0, 1], rng).get_batch([0, 1])
+    local = StateReferencedDetector(PhaseScore(), k=3, reach=None)
+    local.calibrate(calib, calib, alpha=0.2)
+    # phase 10 is familiar: its own level (10) comes off; phase 40 was never seen: the median (1) does
+    np.testing.assert_allclose(det.score(test), [0.0, 39.0], atol=0.1)
+    np.testing.assert_allclose(local.score(test), [0.0, 30.0], atol=0.1)  # the nearest phase's level
+    with pytest.raises(ValueError, match="reach must be a quantile in \\(0, 1\\), or None; got 1.5"):
+        StateReferencedDetector(PhaseScore(), reach=1.5)
 
 
 def test_calibration_windows_are_judged_against_the_other_episodes():
@@ -110,7 +129,7 @@ def test_checkpoint_round_trip_and_the_reference_command(make_toy_episodes, tmp_
     again = load(path)
     assert isinstance(again, StateReferencedDetector) and isinstance(again.base, MahalanobisDetector)
     np.testing.assert_allclose(again.score(batch), det.score(batch))
-    assert again.thresholds == det.thresholds and again.k == 4 and again.window == 6
+    assert again.thresholds == det.thresholds and again.k == 4 and again.reach == 0.9 and again.window == 6
     assert sorted(again.tasks) == ["task_right", "task_up"]
 
     # the command: the calib splits of a demonstrations file (here: the same windows, by stand-in)
