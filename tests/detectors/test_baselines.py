@@ -187,7 +187,7 @@ def demos(monkeypatch, splits, tmp_path):
     """A stand-in for rcnf_gym.data.demos whose open_window_splits records its arguments."""
     calls = []
 
-    def open_window_splits(path, window, stride, tasks=None):
+    def open_window_splits(path, window, stride, tasks=None, pad_start=False):
         calls.append((str(path), window, stride, tasks))
         return {k: v for k, v in splits.items() if k != "test"}
 

@@ -27,7 +27,7 @@ def demos(monkeypatch, toy_windows, tmp_path):
     """A fake demos module: open_window_splits returns toy splits and records its arguments."""
     calls = []
 
-    def open_window_splits(path, window, stride, tasks=None):
+    def open_window_splits(path, window, stride, tasks=None, pad_start=False):
         calls.append((str(path), window, stride, tasks))
         return {
             "train": toy_windows(window=window, n_episodes=2, seed=0),
@@ -128,7 +128,9 @@ def test_train_per_task_then_resume_and_calibrate(parser, monkeypatch, make_toy_
     angles = {"task_right": 0.0, "task_up": np.pi / 2}
     calls = []
 
-    def open_window_splits(path, window, stride, tasks=None):  # the toy tasks, filtered like the real one
+    def open_window_splits(
+        path, window, stride, tasks=None, pad_start=False
+    ):  # the toy tasks, filtered like the real one
         calls.append(tasks)
         keep = tasks or list(angles)
         return {
