@@ -12,7 +12,8 @@ Prints, after `rcnf-gym evaluate` has scored the benchmark (it reads the per-fra
   and whether some of its object points were clipped at the image border;
 - per task and expert phase (and averaged over the tasks), the ROC-AUC of that phase's frames
   against all of the task's normal frames: for the normal episodes' own phases (above 0.5: the hard
-  negatives) and for each anomaly's labelled frames (which phases give the anomaly away);
+  negatives) and for each anomaly's labelled frames (which phases give the anomaly away), with each
+  phase's frame count, share and median score;
 - each anomaly's pooled AUC / AP with and without its grasp and lift frames.
 
 Any trained detector can be diagnosed (`--model runs/mahalanobis`); the split levels and the spikes
@@ -28,7 +29,7 @@ import numpy as np
 from sklearn.metrics import average_precision_score, roc_auc_score
 
 from rcnf_gym.data.demos import HDF5WindowDataset, open_window_splits
-from rcnf_gym.data.episodes import iter_episodes
+from rcnf_gym.data.episodes import episode_index, iter_episodes
 from rcnf_gym.detectors import load
 from rcnf_gym.detectors.rcnf.cli import task_names
 from rcnf_gym.eval.evaluate import cached_scores, checkpoint_path
@@ -37,7 +38,8 @@ ANOMALIES = ("gripper_open", "slippage", "spatial_misalignment")
 
 
 def split_levels(detector, demos: Path, stride: int) -> None:
-    tasks = task_names("all")
+    present = {a.get("task_name") for a in episode_index(demos).values()}
+    tasks = [t for t in task_names("all") if t in present]  # the LIBERO-10 tasks the file has
     splits = dict(open_window_splits(demos, window=12, stride=stride, tasks=tasks))
     splits["test (reference demos)"] = HDF5WindowDataset(demos, 12, stride, splits=["test"], tasks=tasks)
     for name, dataset in splits.items():
@@ -111,7 +113,8 @@ def phase_levels(scores: dict, benchmark: Path, warmup: int = 12, hidden=("grasp
         for p in dict.fromkeys(phase):
             auc = _auc_against(level, s[phase == p])
             by_phase.setdefault((kind, p), []).append(auc)
-            cells.append(f"{p} {auc:.2f} ({(phase == p).sum()})")
+            n = (phase == p).sum()
+            cells.append(f"{p} {auc:.2f} ({n}, {n / len(phase):.0%}, median {np.median(s[phase == p]):.2f})")
         print(f"  task {task} {kind}: " + ", ".join(cells))
     for kind in dict.fromkeys(k for k, _ in by_phase):
         cells = [f"{p} {np.mean(a):.2f}" for (k, p), a in by_phase.items() if k == kind]

@@ -62,7 +62,8 @@ class _Reference:
     ``reach``: the distance to the k-th nearest reference window within which normal windows lie
     (a quantile, set by calibration). A query further away than that is in a robot state the
     reference has not seen, whose local level says little; its level gives way to the task's
-    median score, fully at twice the reach and beyond about three times it.
+    median score (weight on the local level exp(-(d / reach - 1)^2): 0.37 at twice the reach, 0.02
+    at three times).
     """
 
     CHUNK = 1024  # queries per distance matrix (1024 x ~5,000 reference windows: ~40 MB)
@@ -211,7 +212,6 @@ class StateReferencedDetector(Detector):
         calib2's referenced scores give the deviations. ``alpha`` and ``level`` as in
         :meth:`Detector.calibrate`.
         """
-
         pooled = calibration_mode(level, pooled)
         parts = [self._windows(s, batch_size, name) for s, name in ((s1, "s1"), (s2, "s2"))]
         self._calibrate_on(parts, alpha, level, pooled)
@@ -243,6 +243,11 @@ class StateReferencedDetector(Detector):
             raise ValueError(
                 f"each task needs windows in both splits; only in S1: {only1}, only in S2: {only2}"
             )
+        if level == "episode" and judged["episodes"] is None:
+            raise ValueError(
+                "level='episode' needs each calibration window's 'episode' id; pass level='window' "
+                "to calibrate per window"
+            )
         self.reference = {}
         margins = np.empty(len(judged["scores"]))
         for task in dict.fromkeys(ref["tasks"]):
@@ -259,11 +264,6 @@ class StateReferencedDetector(Detector):
             if self.reach is not None:  # how far normal windows lie from the reference
                 reference.reach = float(np.quantile(distance, self.reach))
             margins[out] = judged["scores"][out] - reference.blend(local, distance)
-        if level == "episode" and judged["episodes"] is None:
-            raise ValueError(
-                "level='episode' needs each calibration window's 'episode' id; pass level='window' "
-                "to calibrate per window"
-            )
         tasks = list(judged["tasks"])
         episodes = None if level == "window" else list(judged["episodes"])
         self.thresholds = task_thresholds(margins, tasks, margins, tasks, alpha=alpha, episodes_s2=episodes)
