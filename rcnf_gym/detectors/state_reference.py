@@ -169,8 +169,21 @@ class StateReferencedDetector(Detector):
         check_batch(batch, window=self.window)
         if not self.reference:
             raise RuntimeError("StateReferencedDetector has no reference yet: call calibrate(s1, s2) first")
-        scores = np.asarray(self.base.score(batch), dtype=np.float64).copy()
+        return self.referenced(self.base.score(batch), batch)
+
+    def referenced(self, base_scores: Any, batch: Mapping[str, Any]) -> np.ndarray:
+        """:meth:`score` from the base detector's scores of ``batch`` (which needs only its
+        ``robot_state`` and ``task``): how an evaluation that has the base's scores already gets
+        these without running the base again."""
+        scores = np.array(base_scores, dtype=np.float64)
         features = state_features(batch["robot_state"])
+        if scores.shape != (len(features),):
+            raise ValueError(
+                f"base_scores must have shape ({len(features)},), one per window of the batch; "
+                f"got {scores.shape}"
+            )
+        if not self.reference:
+            raise RuntimeError("StateReferencedDetector has no reference yet: call calibrate(s1, s2) first")
         keys = np.array([self.resolve_task(t) for t in batch["task"]], dtype=object)
         for key in dict.fromkeys(keys):
             if key not in self.reference:

@@ -151,6 +151,31 @@ def _cached_scores(cache: Path | None, name: str, fingerprint: str) -> dict | No
         return {k: data[k] for k in data.files}
 
 
+def _referenced_from_cache(detector, benchmark: str | Path, cache: Path | None) -> dict | None:
+    """A referenced detector's per-frame scores from its base detector's cached scores of the same
+    benchmark (any run name, the same weights), or ``None`` if it is no such detector or they are
+    not cached: the base detector's scoring, most of the time, is not done twice."""
+    base = getattr(detector, "base", None)
+    if cache is None or base is None or not hasattr(detector, "referenced") or not cache.is_dir():
+        return None
+    fingerprint = scoring_fingerprint(base, benchmark)
+    found = sorted(cache.glob(f"*-{fingerprint}.npz"))
+    if not found:
+        return None
+    with np.load(found[0]) as data:
+        base_scores = {k: data[k] for k in data.files}
+    from rcnf_gym.data.episodes import open_episode_file, read_episode
+    from rcnf_gym.eval.offline import referenced_episode
+
+    with open_episode_file(benchmark) as f:
+        if set(f["episodes"]) != set(base_scores):
+            return None
+        return {
+            name: referenced_episode(detector, read_episode(f["episodes"][name], ("robot_state",)), scores)
+            for name, scores in base_scores.items()
+        }
+
+
 def _save_scores(cache: Path, name: str, fingerprint: str, episodes: Sequence[EpisodeScores]) -> None:
     cache.mkdir(parents=True, exist_ok=True)
     tmp = cache / f".{name}-{fingerprint}.tmp.npz"
@@ -188,10 +213,12 @@ def evaluate(
         fingerprint = scoring_fingerprint(detector, benchmark)
         cached = _cached_scores(cache_dir, name, fingerprint)
         fresh = cached is None
-        if fresh and backend is not None and not backend.in_process:
+        if fresh:
+            cached = _referenced_from_cache(detector, benchmark, cache_dir)
+        if cached is None and backend is not None and not backend.in_process:
             with tqdm(desc=f"score {name} ({backend})", unit="ep", disable=not progress) as bar:
                 cached = distributed_scores(detector, benchmark, backend, chunk_size, on_episodes=bar.update)
-        desc = f"{'cached' if not fresh else 'score'} {name}"
+        desc = f"{'score' if fresh else 'cached'} {name}"
         scored[name] = list(
             tqdm(
                 score_benchmark(detector, benchmark, cached=cached),

@@ -27,20 +27,46 @@ def padded_windows(frames: np.ndarray, window: int) -> np.ndarray:
     return frames[idx]
 
 
+def episode_batches(
+    episode: dict, window: int, batch_size: int = 256, fields: tuple[str, ...] = ("points", "robot_state")
+) -> Iterator[tuple[slice, dict]]:
+    """An episode's padded windows as detector batches (``fields`` and ``task``), with the frames each covers.
+
+    >>> ep = {"robot_state": np.zeros((5, 16)), "attrs": {"task_name": "t"}}
+    >>> [(s.start, b["robot_state"].shape) for s, b in episode_batches(ep, 3, 4, ("robot_state",))]
+    [(0, (4, 3, 16)), (4, (1, 3, 16))]
+    """
+    padded = {f: padded_windows(np.asarray(episode[f], np.float32), window) for f in fields}
+    length = len(padded[fields[0]])
+    task = episode["attrs"]["task_name"]
+    for start in range(0, length, batch_size):
+        frames = slice(start, min(start + batch_size, length))
+        yield frames, {**{f: a[frames] for f, a in padded.items()}, "task": [task] * (frames.stop - start)}
+
+
 def score_episode(detector, episode: dict, window: int, batch_size: int = 256) -> np.ndarray:
     """Per-frame scores of one episode."""
-    points = padded_windows(np.asarray(episode["points"], np.float32), window)
-    states = padded_windows(np.asarray(episode["robot_state"], np.float32), window)
-    task = episode["attrs"]["task_name"]
-    out = []
-    for start in range(0, len(points), batch_size):
-        stop = start + batch_size
-        batch = {
-            "points": points[start:stop],
-            "robot_state": states[start:stop],
-            "task": [task] * len(points[start:stop]),
-        }
-        out.append(np.asarray(detector.score(batch), dtype=np.float64))
+    out = [
+        np.asarray(detector.score(batch), np.float64)
+        for _, batch in episode_batches(episode, window, batch_size)
+    ]
+    return np.concatenate(out)
+
+
+def referenced_episode(detector, episode: dict, base_scores: np.ndarray, batch_size: int = 256) -> np.ndarray:
+    """Per-frame scores of a detector that adjusts its base detector's score
+    (:meth:`~rcnf_gym.detectors.state_reference.StateReferencedDetector.referenced`), from the
+    base's per-frame scores of the episode: only its robot states are read, the base is not run."""
+    base_scores = np.asarray(base_scores, np.float64)
+    if len(base_scores) != len(episode["robot_state"]):
+        raise ValueError(
+            f"base scores have {len(base_scores)} frames; the episode has {len(episode['robot_state'])}"
+        )
+    window = detector_window(detector)
+    out = [
+        detector.referenced(base_scores[frames], batch)
+        for frames, batch in episode_batches(episode, window, batch_size, ("robot_state",))
+    ]
     return np.concatenate(out)
 
 

@@ -73,6 +73,45 @@ def test_cached_scores_are_the_scores_evaluate_computed(tmp_path):
     assert all(np.allclose(cached[n], fresh[n]) for n in fresh)
 
 
+def test_a_referenced_detector_reuses_its_base_detectors_cached_scores(tmp_path, monkeypatch):
+    from rcnf_gym.detectors.state_reference import StateReferencedDetector
+
+    bench = tmp_path / "bench.h5"
+    _benchmark(bench)
+    base, ckpt = _detector(tmp_path)
+    calib = [
+        ArrayWindowDataset.from_episodes(
+            [
+                {"points": e["points"], "robot_state": e["robot_state"], "task": "TASK_A"}
+                for e in (fake_episode(30, seed=seed + k) for k in range(3))
+            ],
+            window=12,
+        )
+        for seed in (20, 30)
+    ]
+    referenced = StateReferencedDetector(base, k=3)
+    referenced.calibrate(*calib, alpha=0.2)
+    referenced.save(tmp_path / "maha_ref" / "model.pt")
+    direct = {e.name: e.scores for e in score_benchmark(referenced, bench)}
+
+    evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)  # the base's scores, cached
+
+    def no_scoring(*args, **kwargs):
+        raise AssertionError("the base detector scored the benchmark again")
+
+    monkeypatch.setattr(offline, "score_episode", no_scoring)
+    evaluate(bench, [tmp_path / "maha_ref"], tmp_path / "eval", progress=False)
+    reused = cached_scores(tmp_path / "maha_ref", bench, tmp_path / "eval")
+    assert sorted(reused) == sorted(direct)
+    for name in direct:
+        np.testing.assert_allclose(reused[name], direct[name], rtol=1e-12, atol=1e-12)
+    # without the base's scores in the cache it scores as ever
+    monkeypatch.undo()
+    evaluate(bench, [tmp_path / "maha_ref"], tmp_path / "fresh", progress=False)
+    fresh = cached_scores(tmp_path / "maha_ref", bench, tmp_path / "fresh")
+    assert all(np.allclose(fresh[n], direct[n]) for n in direct)
+
+
 def test_a_validation_benchmark_says_so_in_its_tables(tmp_path):
     _, ckpt = _detector(tmp_path)
     for split in ("test", "val"):
