@@ -6,16 +6,20 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from rcnf_gym.eval.metrics import EpisodeScores, summarize
 from rcnf_gym.eval.offline import score_benchmark
 from rcnf_gym.eval.report import plot_roc_pr, plot_score_curves, write_report
+from rcnf_gym.eval.score_cache import (
+    known_scores,
+    load_entry,
+    save_entry,
+    save_member_entries,
+    scoring_fingerprint,
+)
 from rcnf_gym.wrappers.monitor import detector_window
 
 if TYPE_CHECKING:
@@ -89,44 +93,6 @@ def write_evaluation(
     return results
 
 
-def scoring_fingerprint(detector, benchmark: str | Path) -> str:
-    """What a detector's per-frame scores of a benchmark depend on: its weights and settings (not its
-    thresholds or calibration) and the benchmark file (path, size, modification time).
-
-    >>> class Stub:
-    ...     def checkpoint(self):
-    ...         return {"config": {"window": 12}, "state_dict": {"w": [1.0]}}
-    >>> len(scoring_fingerprint(Stub(), "bench.h5"))
-    16
-    """
-    import hashlib
-
-    skip = ("thresholds", "calibration", "history")
-    ckpt = {k: v for k, v in detector.checkpoint().items() if k not in skip}
-    path = Path(benchmark)
-    stat = (path.stat().st_size, path.stat().st_mtime_ns) if path.exists() else (0, 0)
-    digest = hashlib.sha1(type(detector).__name__.encode())
-    _feed(digest, ckpt)
-    digest.update(repr((str(path.resolve()), stat)).encode())
-    return digest.hexdigest()[:16]
-
-
-def _feed(digest, value) -> None:
-    """Hash a checkpoint's content the same way before and after a save/load round trip."""
-    if isinstance(value, Mapping):
-        for key in sorted(value, key=str):
-            digest.update(repr(key).encode())
-            _feed(digest, value[key])
-    elif isinstance(value, list | tuple):
-        for item in value:
-            _feed(digest, item)
-    elif hasattr(value, "detach") or isinstance(value, np.ndarray | np.generic | float | int):
-        array = np.asarray(value.detach().cpu().numpy() if hasattr(value, "detach") else value)
-        digest.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
-    else:
-        digest.update(repr(value).encode())
-
-
 def cached_scores(run: str | Path, benchmark: str | Path, out_dir: str | Path = "runs/eval") -> dict:
     """The per-frame scores (episode name -> array) that ``evaluate(benchmark, [run], out_dir)``
     cached for this run's current weights; a clear error if it has not scored them yet."""
@@ -134,53 +100,13 @@ def cached_scores(run: str | Path, benchmark: str | Path, out_dir: str | Path = 
 
     detector = load(checkpoint_path(run))
     fingerprint = scoring_fingerprint(detector, benchmark)
-    scores = _cached_scores(Path(out_dir) / "scores", detector_name(run), fingerprint)
+    scores = load_entry(Path(out_dir) / "scores", detector_name(run), fingerprint)
     if scores is None:
         raise FileNotFoundError(
             f"no cached scores of {str(run)!r} on {str(benchmark)!r} in {str(out_dir)!r}/scores; "
             f"run `rcnf-gym evaluate --benchmark {benchmark} --detectors {run} --out {out_dir}` first"
         )
     return scores
-
-
-def _cached_scores(cache: Path | None, name: str, fingerprint: str) -> dict | None:
-    file = None if cache is None else cache / f"{name}-{fingerprint}.npz"
-    if file is None or not file.is_file():
-        return None
-    with np.load(file) as data:
-        return {k: data[k] for k in data.files}
-
-
-def _referenced_from_cache(detector, benchmark: str | Path, cache: Path | None) -> dict | None:
-    """A referenced detector's per-frame scores from its base detector's cached scores of the same
-    benchmark (any run name, the same weights), or ``None`` if it is no such detector or they are
-    not cached: the base detector's scoring, most of the time, is not done twice."""
-    base = getattr(detector, "base", None)
-    if cache is None or base is None or not hasattr(detector, "referenced") or not cache.is_dir():
-        return None
-    fingerprint = scoring_fingerprint(base, benchmark)
-    found = sorted(cache.glob(f"*-{fingerprint}.npz"))
-    if not found:
-        return None
-    with np.load(found[0]) as data:
-        base_scores = {k: data[k] for k in data.files}
-    from rcnf_gym.data.episodes import open_episode_file, read_episode
-    from rcnf_gym.eval.offline import referenced_episode
-
-    with open_episode_file(benchmark) as f:
-        if set(f["episodes"]) != set(base_scores):
-            return None
-        return {
-            name: referenced_episode(detector, read_episode(f["episodes"][name], ("robot_state",)), scores)
-            for name, scores in base_scores.items()
-        }
-
-
-def _save_scores(cache: Path, name: str, fingerprint: str, episodes: Sequence[EpisodeScores]) -> None:
-    cache.mkdir(parents=True, exist_ok=True)
-    tmp = cache / f".{name}-{fingerprint}.tmp.npz"
-    np.savez(tmp, **{e.name: e.scores for e in episodes})
-    os.replace(tmp, cache / f"{name}-{fingerprint}.npz")
 
 
 def evaluate(
@@ -202,6 +128,7 @@ def evaluate(
     """
     from tqdm import tqdm
 
+    from rcnf_gym.data.episodes import episode_index
     from rcnf_gym.detectors import load
     from rcnf_gym.eval.offline import distributed_scores
 
@@ -211,24 +138,29 @@ def evaluate(
         name = detector_name(path)
         detector = load(checkpoint_path(path))
         fingerprint = scoring_fingerprint(detector, benchmark)
-        cached = _cached_scores(cache_dir, name, fingerprint)
+        cached = load_entry(cache_dir, name, fingerprint)
         fresh = cached is None
-        if fresh:
-            cached = _referenced_from_cache(detector, benchmark, cache_dir)
-        if cached is None and backend is not None and not backend.in_process:
+        if fresh:  # what the cache holds of it under other names (a base's, members')
+            cached = known_scores(detector, benchmark, cache_dir)
+        todo = None if not fresh else [n for n in episode_index(benchmark) if n not in cached]
+        if todo and backend is not None and not backend.in_process:
             with tqdm(desc=f"score {name} ({backend})", unit="ep", disable=not progress) as bar:
-                cached = distributed_scores(detector, benchmark, backend, chunk_size, on_episodes=bar.update)
-        desc = f"{'score' if fresh else 'cached'} {name}"
+                cached.update(
+                    distributed_scores(detector, benchmark, backend, chunk_size, bar.update, names=todo)
+                )
+        left = [n for n in todo or () if n not in cached]  # scored here, the rest taken as cached
         scored[name] = list(
             tqdm(
                 score_benchmark(detector, benchmark, cached=cached),
-                desc=desc,
+                desc=f"{'score' if todo else 'cached'} {name}",
                 unit="ep",
-                disable=not progress or cached is not None,
+                total=len(cached) + len(left),
+                disable=not progress or not left,
             )
         )
         if fresh and cache_dir is not None:
-            _save_scores(cache_dir, name, fingerprint, scored[name])
+            save_entry(cache_dir, name, fingerprint, {e.name: e.scores for e in scored[name]})
+            save_member_entries(cache_dir, detector, benchmark, scored[name])
         warmups[name] = detector_window(detector) - 1
         if is_rcnf(detector):
             ablations.append(name)

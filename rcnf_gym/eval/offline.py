@@ -77,7 +77,8 @@ def score_benchmark(
     cached: Mapping[str, np.ndarray] | None = None,
 ) -> Iterator[EpisodeScores]:
     """Every episode of a benchmark file, scored frame by frame (``cached``: scores by episode name,
-    from an earlier run of the same detector weights on the same file; thresholds are always fresh)."""
+    from an earlier run of the same detector weights on the same file, the episodes not in it scored
+    here; thresholds are always fresh)."""
     window = detector_window(detector)
     for name, episode in iter_episodes(path):
         attrs = episode["attrs"]
@@ -87,7 +88,9 @@ def score_benchmark(
             name=name,
             task=attrs["task_name"],
             anomaly=str(attrs.get("anomaly_type", "")),
-            scores=score_episode(detector, episode, window) if cached is None else np.asarray(cached[name]),
+            scores=np.asarray(cached[name])
+            if cached is not None and name in cached
+            else score_episode(detector, episode, window),
             labels=labels,
             threshold=resolve_threshold(detector, attrs["task_name"], threshold, np.arange(length)),
             t_anomaly=int(attrs.get("t_anomaly", -1)),
@@ -116,15 +119,17 @@ def distributed_scores(
     backend,
     chunk_size: int | None = None,
     on_episodes=None,
+    names: list[str] | None = None,
 ) -> dict[str, np.ndarray]:
     """Every episode's per-frame scores, by name, scored on ``backend``'s workers in chunks of
     consecutive episodes (the detector shipped as its checkpoint; the file read by each worker, so
     its path must be valid there: an absolute path on a file system every node mounts).
     ``score_benchmark(detector, path, cached=...)`` turns them into the same episodes as scoring
-    here. ``on_episodes(n)``: called as each chunk of ``n`` episodes arrives."""
+    here. ``on_episodes(n)``: called as each chunk of ``n`` episodes arrives; ``names``: only these
+    episodes (default: all)."""
     from rcnf_gym.eval.backends import ship_detectors
 
-    names = list(episode_index(path))
+    names = list(episode_index(path)) if names is None else list(names)
     where = str(Path(path).resolve())
     chunks = [[names[i] for i in r] for r in backend.chunks(len(names), chunk_size)]
     shipped = ship_detectors({"detector": detector})

@@ -159,8 +159,12 @@ def test_local_workers_give_the_same_scores_and_files(bench, tmp_path):
     here = {e.name: e.scores for e in score_benchmark(detector, root / "bench.h5")}
     with LocalBackend(2) as backend:
         shipped = distributed_scores(detector, root / "bench.h5", backend, chunk_size=3)
+        some = distributed_scores(detector, root / "bench.h5", backend, names=names[5:1:-1])
         evaluate(root / "bench.h5", [root / "rcnf"], tmp_path / "two", progress=False, backend=backend)
     assert list(shipped) == names  # the benchmark's order, whatever finished first
+    assert list(some) == names[5:1:-1]  # only those asked for, in that order
+    for name in some:
+        np.testing.assert_array_equal(some[name], here[name])
     for name in names:
         np.testing.assert_array_equal(shipped[name], here[name])
     one = evaluate(root / "bench.h5", [root / "rcnf"], tmp_path / "one", progress=False)

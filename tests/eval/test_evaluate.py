@@ -112,6 +112,47 @@ def test_a_referenced_detector_reuses_its_base_detectors_cached_scores(tmp_path,
     assert all(np.allclose(fresh[n], direct[n]) for n in direct)
 
 
+def test_a_per_task_combination_scores_only_its_new_members_episodes(tmp_path, monkeypatch):
+    from rcnf_gym.detectors.per_task import PerTaskDetector
+
+    bench = tmp_path / "bench.h5"
+    episodes = [(f"{task}_{k}", fake_episode(30, task=task, seed=k)) for task in ("A", "B") for k in range(3)]
+    write_episode_file(bench, episodes, {"benchmark": "LIBERO-Anomaly-10"})
+
+    def member(task, seed):
+        train = [fake_episode(30, task=task, seed=seed + k) for k in range(3)]
+        windows = ArrayWindowDataset.from_episodes(
+            [{"points": e["points"], "robot_state": e["robot_state"], "task": task} for e in train], window=12
+        )
+        det = MahalanobisDetector().fit(windows)
+        det.thresholds = {task: 1e9}
+        return det
+
+    a, b_old, b_new = member("A", 10), member("B", 20), member("B", 30)
+    PerTaskDetector({"A": a, "B": b_old}).save(tmp_path / "first" / "model.pt")
+    second = PerTaskDetector({"A": a, "B": b_new})
+    second.save(tmp_path / "second" / "model.pt")
+    evaluate(bench, [tmp_path / "first"], tmp_path / "eval", progress=False)
+    assert len(list((tmp_path / "eval" / "scores").glob("member-*.npz"))) == 2
+
+    scored = []
+    score_episode = offline.score_episode
+
+    def counting(detector, episode, window, *args, **kwargs):
+        scored.append(episode["attrs"]["task_name"])
+        return score_episode(detector, episode, window, *args, **kwargs)
+
+    monkeypatch.setattr(offline, "score_episode", counting)
+    evaluate(bench, [tmp_path / "second"], tmp_path / "eval", progress=False)
+    assert scored == ["B"] * 3  # task A's member is the first combination's: its scores are reused
+    reused = cached_scores(tmp_path / "second", bench, tmp_path / "eval")
+    monkeypatch.undo()
+    direct = {e.name: e.scores for e in score_benchmark(second, bench)}
+    assert sorted(reused) == sorted(direct)
+    for name in direct:
+        np.testing.assert_allclose(reused[name], direct[name], rtol=1e-12, atol=1e-12)
+
+
 def test_a_validation_benchmark_says_so_in_its_tables(tmp_path):
     _, ckpt = _detector(tmp_path)
     for split in ("test", "val"):
