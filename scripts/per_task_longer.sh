@@ -6,6 +6,7 @@
 # interruption (a session's background jobs end with the session).
 #
 #   scripts/per_task_longer.sh            # about 5 h at width 64, then 5 h at width 128 (2 cores)
+#   PT_LANES="9 7,8" scripts/per_task_longer.sh   # the width-64 lanes balanced over the tasks left
 #
 # Outputs: runs/rcnf_per_task_e96 (width 64, 96 epochs), runs/rcnf_per_task_e96_h128 (tasks 2, 4, 7
 # at width 128), runs/rcnf_per_task_e96_h128_on_2_4_7 (those three swapped in), runs/val_eval12 and
