@@ -164,11 +164,14 @@ class StateReferencedDetector(Detector):
         self.base.fit(train, val, **kw)
         return self
 
+    def _check_reference(self) -> None:
+        if not self.reference:
+            raise RuntimeError("StateReferencedDetector has no reference yet: call calibrate(s1, s2) first")
+
     def score(self, batch: Mapping[str, Any]) -> np.ndarray:
         """Each window's base score minus its task's normal level at that robot state, float64 ``(B,)``."""
         check_batch(batch, window=self.window)
-        if not self.reference:
-            raise RuntimeError("StateReferencedDetector has no reference yet: call calibrate(s1, s2) first")
+        self._check_reference()
         return self.referenced(self.base.score(batch), batch)
 
     def referenced(self, base_scores: Any, batch: Mapping[str, Any]) -> np.ndarray:
@@ -182,8 +185,7 @@ class StateReferencedDetector(Detector):
                 f"base_scores must have shape ({len(features)},), one per window of the batch; "
                 f"got {scores.shape}"
             )
-        if not self.reference:
-            raise RuntimeError("StateReferencedDetector has no reference yet: call calibrate(s1, s2) first")
+        self._check_reference()
         keys = np.array([self.resolve_task(t) for t in batch["task"]], dtype=object)
         for key in dict.fromkeys(keys):
             if key not in self.reference:

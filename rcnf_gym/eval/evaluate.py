@@ -141,7 +141,7 @@ def evaluate(
         cached = load_entry(cache_dir, name, fingerprint)
         fresh = cached is None
         if fresh:  # what the cache holds of it under other names (a base's, members')
-            cached = known_scores(detector, benchmark, cache_dir)
+            cached = known_scores(detector, benchmark, cache_dir, fingerprint)
         todo = None if not fresh else [n for n in episode_index(benchmark) if n not in cached]
         if todo and backend is not None and not backend.in_process:
             with tqdm(desc=f"score {name} ({backend})", unit="ep", disable=not progress) as bar:

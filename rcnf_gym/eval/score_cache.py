@@ -62,8 +62,11 @@ def _feed(digest, value) -> None:
 
 def load_entry(cache: Path | None, name: str, fingerprint: str) -> dict[str, np.ndarray] | None:
     """The scores cached as ``NAME-FINGERPRINT.npz`` (``name="*"``: under any name), or ``None``."""
-    found = [] if cache is None or not cache.is_dir() else sorted(cache.glob(f"{name}-{fingerprint}.npz"))
-    if not found:
+    if cache is None or not cache.is_dir():
+        return None
+    wanted = f"{name}-{fingerprint}.npz"
+    found = sorted(cache.glob(wanted)) if name == "*" else [cache / wanted]
+    if not found or not found[0].is_file():
         return None
     with np.load(found[0]) as data:
         return {k: data[k] for k in data.files}
@@ -77,11 +80,14 @@ def save_entry(cache: Path, name: str, fingerprint: str, scores: Mapping[str, np
     os.replace(tmp, cache / f"{name}-{fingerprint}.npz")
 
 
-def known_scores(detector, benchmark: str | Path, cache: Path | None) -> dict[str, np.ndarray]:
+def known_scores(
+    detector, benchmark: str | Path, cache: Path | None, fingerprint: str | None = None
+) -> dict[str, np.ndarray]:
     """The per-frame scores of ``detector`` on ``benchmark`` that ``cache`` already holds, by
     episode: an entry of the same weights under any run name, else what its parts' entries give
-    (see the module's docstring). It may cover only some of the episodes, or none."""
-    own = load_entry(cache, "*", scoring_fingerprint(detector, benchmark))
+    (see the module's docstring). It may cover only some of the episodes, or none.
+    ``fingerprint``: the detector's, if the caller has it already (hashing a checkpoint takes time)."""
+    own = load_entry(cache, "*", fingerprint or scoring_fingerprint(detector, benchmark))
     if own is not None:
         return own
     base, members = getattr(detector, "base", None), getattr(detector, "members", None)
