@@ -5,7 +5,7 @@
 
 Any task of either family (``--tasks``: indices, names or ``fetch``; the default is the book task).
 
-The scenario (``knock``): a transient :class:`~rcnf_gym.wrappers.anomalies.Slippage`: as soon as
+The scenario (``knock``): a transient :class:`~rcnf_gym.anomalies.Slippage`: as soon as
 the expert has lifted the object 3 cm (plus a delay of 0-4 steps) the finger friction drops to zero
 for ``--duration`` steps; the object slips out and falls back onto the table (the book: 3-6 cm, and
 it stays upright);
@@ -224,12 +224,12 @@ def main() -> None:
     import torch
     from tqdm import tqdm
 
+    from rcnf_gym.anomalies import Slippage
     from rcnf_gym.data.collect import SEED_BASE, SPLITS, make_task_env, parse_tasks
     from rcnf_gym.detectors import load
     from rcnf_gym.envs.tasks import task_by_index
     from rcnf_gym.experts import make_expert
     from rcnf_gym.wrappers import AnomalyInjectionWrapper, RCNFMonitorWrapper
-    from rcnf_gym.wrappers.anomalies import Slippage
     from rcnf_gym.wrappers.monitor import detector_window
     from rcnf_gym.wrappers.recovery import ReplanWrapper, StateRollbackWrapper
 

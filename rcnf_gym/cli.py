@@ -46,11 +46,12 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_benchmark_file(out: str, split: str, kind: str) -> None:
-    """Refuse to add one split's episodes, or one kind of benchmark's, to a file of another."""
+def _check_benchmark_file(out: str, split: str, kind: str, suite: str = "paper") -> None:
+    """Refuse to add one split's episodes, or one kind of benchmark's or suite's, to a file of
+    another (a paper-suite file may grow into the extended suite: its episodes are a subset)."""
     from pathlib import Path
 
-    from rcnf_gym.data.benchmark import benchmark_kind, benchmark_split
+    from rcnf_gym.data.benchmark import benchmark_kind, benchmark_split, benchmark_suite
 
     if not Path(out).is_file():
         return
@@ -65,6 +66,11 @@ def _check_benchmark_file(out: str, split: str, kind: str) -> None:
         raise SystemExit(
             f"{out!r} holds the {existing!r} split's episodes, not --split {split!r}'s; "
             f"pass another --out (e.g. data/libero_anomaly10_{split}.h5)"
+        )
+    existing_suite = benchmark_suite(out)
+    if existing_suite != suite and not (existing_suite == "paper" and suite == "extended"):
+        raise SystemExit(
+            f"{out!r} holds the {existing_suite!r} suite's episodes, not {suite!r}'s; pass another --out"
         )
 
 
@@ -85,18 +91,28 @@ def _build_benchmark(args: argparse.Namespace) -> int:
         _check_wrong_task_tasks(args.tasks)
         jobs, kind = wrong_task_jobs(args.episodes, split=args.split), WRONG_TASK_BENCHMARK
         args.out = args.out or "data/libero_wrong_task.h5"
+        suite = "paper"
     else:
-        jobs = benchmark_jobs(parse_tasks(args.tasks), args.episodes, split=args.split)
+        jobs = benchmark_jobs(
+            parse_tasks(args.tasks),
+            args.episodes,
+            split=args.split,
+            suite=args.suite,
+            anomalies=args.anomalies,
+        )
         kind = LIBERO_ANOMALY_10
-        args.out = args.out or "data/libero_anomaly10.h5"
-    _check_benchmark_file(args.out, args.split, kind)
+        suite = ",".join(args.anomalies) if args.anomalies else args.suite
+        default = "data/libero_anomaly10.h5" if suite == "paper" else f"data/libero_anomaly10_{args.suite}.h5"
+        args.out = args.out or (default if not args.anomalies else "data/libero_anomaly10_custom.h5")
+    _check_benchmark_file(args.out, args.split, kind, suite)
     env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
     report = collect(
         jobs,
         args.out,
         workers=args.workers,
         env_kwargs=env_kwargs,
-        file_attrs={"benchmark": kind, "benchmark_split": args.split},
+        file_attrs={"benchmark": kind, "benchmark_split": args.split, "benchmark_suite": suite},
+        keep_unverified=args.keep_unverified,
     )
     _print_collect_report(report, args.out)
     return 0
@@ -157,6 +173,16 @@ def _evaluate(args: argparse.Namespace) -> int:
 
                 _check_wrong_task_tasks(args.tasks)
                 jobs = wrong_task_jobs(args.episodes, split=args.split)
+            elif args.suite != "paper" or args.anomalies:
+                from rcnf_gym.data.benchmark import benchmark_jobs
+
+                jobs = benchmark_jobs(
+                    parse_tasks(args.tasks),
+                    args.episodes,
+                    split=args.split,
+                    suite=args.suite,
+                    anomalies=args.anomalies,
+                )
             evaluate_live(
                 args.detectors,
                 args.out,
@@ -168,11 +194,19 @@ def _evaluate(args: argparse.Namespace) -> int:
                 max_steps=args.max_steps,
                 env_kwargs=env_kwargs,
                 backend=backend,
+                unverified=args.include_unverified,
             )
         else:
             from rcnf_gym.eval.evaluate import evaluate
 
-            evaluate(args.benchmark, args.detectors, args.out, backend=backend, chunk_size=args.chunk_size)
+            evaluate(
+                args.benchmark,
+                args.detectors,
+                args.out,
+                backend=backend,
+                chunk_size=args.chunk_size,
+                unverified=args.include_unverified,
+            )
     print((Path(args.out) / "results.md").read_text())
     print(f"plots and results.json in {args.out}")
     return 0
@@ -204,6 +238,11 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _print_collect_report(report: dict, out) -> None:
     failures = report["failures"]
+    if report.get("verification"):
+        from rcnf_gym.data.verification import rates_table
+
+        print("verified injections (the anomaly did what it says), recorded in the file:")
+        print(rates_table(report["verification"]))
     print(
         f"{report['kept']} episodes in {out} ({report['ran']} run now, {len(failures)} failed of {report['jobs']})"
     )
@@ -250,6 +289,26 @@ def build_parser() -> argparse.ArgumentParser:
         help="test: init states 40-49 (the benchmark); val: 30-33, for tuning (write it to its own --out)",
     )
     p.add_argument(
+        "--suite",
+        choices=("paper", "extended"),
+        default="paper",
+        help="paper: the paper's three families; extended: plus freeze, push, relocate, fixture_change "
+        "where they apply (default out: data/libero_anomaly10_extended.h5)",
+    )
+    p.add_argument(
+        "--anomalies",
+        nargs="+",
+        default=None,
+        metavar="NAME|module:Class",
+        help="instead of --suite: these anomalies (registered names or module:Class paths), each on the "
+        "tasks where it applies",
+    )
+    p.add_argument(
+        "--keep-unverified",
+        action="store_true",
+        help="keep anomalous episodes whose outcome check failed (flagged in anomaly_outcome)",
+    )
+    p.add_argument(
         "--wrong-task",
         action="store_true",
         help="instead: the book task with the variant tasks' experts driving (to data/libero_wrong_task.h5)",
@@ -270,6 +329,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--detectors", nargs="+", required=True, help="run directories (with model.pt) or checkpoint files"
     )
     p.add_argument("--out", default="runs/eval")
+    p.add_argument(
+        "--include-unverified",
+        action="store_true",
+        help="also count anomalous episodes whose anomaly's outcome check failed (left out by default)",
+    )
     dist = p.add_argument_group(
         "backend", "where scoring (offline) or the tasks' rollouts (--live) run; results are the same"
     )
@@ -303,6 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
     live.add_argument("--tasks", default="all", help="as build-benchmark: 'all' or indices/names")
     live.add_argument("--episodes", type=int, default=10, help="as build-benchmark: per task and anomaly")
     live.add_argument("--split", choices=("test", "val"), default="test", help="as build-benchmark")
+    live.add_argument("--suite", choices=("paper", "extended"), default="paper", help="as build-benchmark")
+    live.add_argument(
+        "--anomalies", nargs="+", default=None, metavar="NAME|module:Class", help="as build-benchmark"
+    )
     live.add_argument(
         "--wrong-task",
         action="store_true",

@@ -15,9 +15,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from rcnf_gym.anomalies import COMPARTMENTS
 from rcnf_gym.data.collect import SEED_BASE, SPLITS, EpisodeJob, collect
 from rcnf_gym.envs.tasks import BOOK_TASK_INDEX
-from rcnf_gym.wrappers.misplacement import COMPARTMENTS
 
 DEMO_EPISODES = {"train": 8, "val": 2, "calib1": 3, "calib2": 3}
 

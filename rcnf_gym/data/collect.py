@@ -72,8 +72,9 @@ class EpisodeJob:
     @property
     def name(self) -> str:
         tag = "".join(f"_{v}" for _, v in self.anomaly_kwargs)
+        anomaly = self.anomaly.rpartition(":")[2]  # a "module:Class" path: its class name
         return episode_name(
-            self.task_index, self.init_state_id, self.seed, f"_{self.anomaly}{tag}" if self.anomaly else ""
+            self.task_index, self.init_state_id, self.seed, f"_{anomaly}{tag}" if anomaly else ""
         )
 
 
@@ -156,7 +157,7 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     }
     labelled = "anomaly_label" in info  # under an AnomalyInjectionWrapper: record the labels too
     if labelled:
-        rec["anomaly_label"] = []
+        rec["anomaly_label"], rec["anomaly_active"] = [], []
     rec["states"] = []
     scene = adapter_for(env)
     idle = 0
@@ -171,13 +172,18 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
         rec["states"].append(scene.get_sim_state())
         if labelled:
             rec["anomaly_label"].append(info["anomaly_label"])
-        obs, _, _, _, info = env.step(action)
+            rec["anomaly_active"].append(info["anomaly_active"])
+        obs, _, _, truncated, info = env.step(action)
+        if truncated:  # the anomaly's own scenario is over (the env itself has no horizon here)
+            break
         if expert.done:
             idle += 1
             if idle >= IDLE_STEPS:
                 break
     success = bool(info["is_success"]) and expert.done
-    if not expert.done:
+    if labelled and env.anomaly.finished:
+        reason = "the anomaly's scenario ended the episode"
+    elif not expert.done:
         reason = f"expert not done after {max_steps} steps (stuck in phase {expert.phase!r})"
     elif not info["is_success"]:
         reason = "the env's own success check is false after release and retreat"
@@ -186,6 +192,7 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     episode = {k: np.asarray(v) for k, v in rec.items()}
     if labelled:
         episode["anomaly_label"] = episode["anomaly_label"].astype(np.int8)
+        episode["anomaly_active"] = episode["anomaly_active"].astype(bool)
     episode["object_names"] = names
     episode["attrs"] = {
         "task_index": job.task_index,
@@ -201,7 +208,10 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     if labelled:
         anomaly = env.anomaly
         episode["attrs"].update(
-            anomaly_type=anomaly.name, t_anomaly=int(env.t_anomaly), anomaly_params=anomaly.params()
+            anomaly_type=anomaly.name,
+            t_anomaly=int(env.t_anomaly),
+            anomaly_params=anomaly.params(),
+            anomaly_outcome=env.anomaly_outcome(),
         )
     return episode
 
@@ -234,8 +244,14 @@ def _worker_env(task_index: int, env_kwargs: dict):
     return _WORKER_ENVS[task_index]
 
 
-def collect_one(job: EpisodeJob, parts_dir: str, env_kwargs: dict) -> dict[str, Any]:
-    """Run one job and write its part file (episode) or failure record; returns a summary."""
+def collect_one(
+    job: EpisodeJob, parts_dir: str, env_kwargs: dict, keep_unverified: bool = False
+) -> dict[str, Any]:
+    """Run one job and write its part file (episode) or failure record; returns a summary.
+
+    An anomalous episode is kept when its anomaly triggered and its outcome check did not fail
+    (``keep_unverified``: kept all the same, its ``anomaly_outcome`` saying ``verified: false``).
+    """
     from rcnf_gym.data.wrong_task import WRONG_TASK, run_wrong_task_episode
     from rcnf_gym.experts import make_expert
 
@@ -250,15 +266,25 @@ def collect_one(job: EpisodeJob, parts_dir: str, env_kwargs: dict) -> dict[str, 
         else:
             episode = run_expert_episode(env, make_expert(job.task_index), job)
         length = len(episode["actions"])
-        if job.anomaly:  # anomalous episodes are kept whatever the outcome, if the anomaly happened
-            success = episode["attrs"]["t_anomaly"] >= 0
-            reason = "" if success else "the anomaly never triggered"
+        verified = None
+        if job.anomaly:  # anomalous episodes are kept if the anomaly happened and did what it says
+            outcome = episode["attrs"].get("anomaly_outcome") or {}
+            verified = outcome.get("verified")
+            if episode["attrs"]["t_anomaly"] < 0:
+                success, reason = False, "the anomaly never triggered"
+            elif verified is False and not keep_unverified:
+                measured = {k: v for k, v in outcome.items() if k != "verified"}
+                success, reason = False, f"the anomaly's outcome was not verified ({measured})"
+            else:
+                success, reason = True, ""
         else:
             success, reason = episode["attrs"]["success"], episode["attrs"]["reason"]
     except Exception as err:  # a broken episode is reported, never kept
-        episode, success, reason, length = None, False, f"{type(err).__name__}: {err}", 0
+        episode, success, reason, length, verified = None, False, f"{type(err).__name__}: {err}", 0, None
     parts = Path(parts_dir)
     summary = {**asdict(job), "name": job.name, "success": success, "reason": reason, "length": length}
+    if job.anomaly:
+        summary["verified"] = verified
     if success:
         write_episode_file(parts / f"{job.name}.h5", [(job.name, episode)], {"part": True})
     else:
@@ -303,8 +329,11 @@ def collect(
     env_kwargs: dict | None = None,
     progress: bool = True,
     file_attrs: dict | None = None,
+    keep_unverified: bool = False,
 ) -> dict[str, Any]:
-    """Run the jobs not yet done, then merge everything into ``out``; returns a report."""
+    """Run the jobs not yet done, then merge everything into ``out``; returns a report (with the
+    anomalies' verified rates, :func:`~rcnf_gym.data.verification.verification_rates`, when the jobs
+    have anomalies; ``keep_unverified``: see :func:`collect_one`)."""
     from tqdm import tqdm
 
     out = Path(out)
@@ -333,24 +362,38 @@ def collect(
 
     if workers <= 1:
         for job in todo:
-            _update(collect_one(job, str(parts), env_kwargs))
+            _update(collect_one(job, str(parts), env_kwargs, keep_unverified))
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(collect_one, job, str(parts), env_kwargs) for job in todo]
+            futures = [pool.submit(collect_one, job, str(parts), env_kwargs, keep_unverified) for job in todo]
             for fut in as_completed(futures):
                 _update(fut.result())
     bar.close()
     failures += [s for s in summaries if not s["success"]]
-    merge(out, jobs, failures, env_kwargs, file_attrs or {})
-    return {"jobs": len(jobs), "ran": len(todo), "kept": len(episode_index(out)), "failures": failures}
+    rates = merge(out, jobs, failures, env_kwargs, file_attrs or {})
+    report = {"jobs": len(jobs), "ran": len(todo), "kept": len(episode_index(out)), "failures": failures}
+    if any(j.anomaly for j in jobs):
+        report["verification"] = rates
+    return report
 
 
-def merge(out: Path, jobs: Sequence[EpisodeJob], failures: list[dict], env_kwargs: dict, extra: dict) -> None:
-    """Fold the part files (and an existing ``out``) into a new ``out``, atomically; drop the parts."""
+def merge(
+    out: Path, jobs: Sequence[EpisodeJob], failures: list[dict], env_kwargs: dict, extra: dict
+) -> dict[str, dict]:
+    """Fold the part files (and an existing ``out``) into a new ``out``, atomically; drop the parts.
+
+    Returns the anomalies' verified rates over what ``out`` now holds and the episodes left out for
+    an unverified outcome, which the file also records (:data:`~rcnf_gym.data.verification.VERIFICATION_ATTR`).
+    """
+    from rcnf_gym.data.verification import VERIFICATION_ATTR, verification_rates
+
     parts = parts_dir_for(out)
     sources = sorted(p for p in parts.glob("*.h5") if not p.name.startswith("."))
     if out.is_file():
         sources = [out, *sources]
+    kept = {name: attrs for source in sources for name, attrs in episode_index(source).items()}
+    unique = {f["name"]: f for f in failures}
+    rates = verification_rates(kept.values(), unique.values())
     attrs = {
         "splits": SPLITS,
         "num_points": int(env_kwargs.get("num_points", 64)),
@@ -358,10 +401,12 @@ def merge(out: Path, jobs: Sequence[EpisodeJob], failures: list[dict], env_kwarg
         "created_with": "rcnf-gym",
         **extra,
     }
+    if rates:
+        attrs[VERIFICATION_ATTR] = json.dumps(rates)
     write_episode_file(out, [], attrs, copy_from=sources)  # reads the old ``out``, then replaces it
     failures_path = Path(str(out) + ".failures.json")
-    unique = {f["name"]: f for f in failures}
     tmp = failures_path.with_name(failures_path.name + ".tmp")
     tmp.write_text(json.dumps(sorted(unique.values(), key=lambda f: f["name"]), indent=1))
     os.replace(tmp, failures_path)
     shutil.rmtree(parts, ignore_errors=True)
+    return rates

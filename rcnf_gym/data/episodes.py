@@ -12,9 +12,12 @@ Layout (``SCHEMA_VERSION`` 1; demonstrations and benchmark rollouts share it)::
         phase              (L,)       bytes    expert phase at frame t
         is_success         (L,)       bool     LIBERO's predicate at frame t
         [anomaly_label]    (L,)       int8     benchmark rollouts: 0 before t_anomaly, 1 from it on
+        [anomaly_active]   (L,)       bool     benchmark rollouts: the anomaly in effect at frame t
+                                               (a freeze or a push ends; the label stays 1)
         [states]           (L, S)     float64  flattened MuJoCo state (time, qpos, qvel), for replay and rendering
         attrs: task_index, task_name, prompt, init_state_id, seed, split, success, length,
-               expert_params (JSON) [, anomaly_type, t_anomaly, anomaly_params (JSON)]
+               expert_params (JSON) [, anomaly_type, t_anomaly, anomaly_params (JSON),
+               anomaly_outcome (JSON: {"verified": true | false | null, <measured quantity>})]
 
 Files are written to a temporary name and renamed, so a reader never sees half a file.
 """
@@ -32,8 +35,8 @@ import numpy as np
 FILE_KIND = "rcnf-gym-episodes"
 SCHEMA_VERSION = 1
 STEP_KEYS = ("actions", "robot_state", "points", "object_poses", "phase", "is_success")
-OPTIONAL_STEP_KEYS = ("anomaly_label", "states")
-JSON_ATTRS = ("expert_params", "anomaly_params")
+OPTIONAL_STEP_KEYS = ("anomaly_label", "anomaly_active", "states")
+JSON_ATTRS = ("expert_params", "anomaly_params", "anomaly_outcome")
 
 
 class EpisodeFileError(ValueError):
@@ -67,7 +70,7 @@ def write_episode(group, episode: Mapping[str, Any]) -> None:
     if "object_names" in episode:
         group["object_poses"].attrs["names"] = json.dumps(list(episode["object_names"]))
     for key, value in episode.get("attrs", {}).items():
-        group.attrs[key] = json.dumps(value) if key in JSON_ATTRS else value
+        group.attrs[key] = json.dumps(value, default=_json_default) if key in JSON_ATTRS else value
     group.attrs["length"] = length
 
 
@@ -84,6 +87,15 @@ def read_episode(group, keys: Iterable[str] | None = None) -> dict[str, Any]:
         out["object_names"] = json.loads(group["object_poses"].attrs["names"])
     out["attrs"] = {k: (json.loads(v) if k in JSON_ATTRS else _plain(v)) for k, v in group.attrs.items()}
     return out
+
+
+def _json_default(value: Any) -> Any:
+    """numpy scalars and arrays in attributes (an anomaly's measured outcome) as plain JSON."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} {value!r} is not JSON serialisable")
 
 
 def _plain(value: Any) -> Any:
@@ -123,11 +135,12 @@ def open_episode_file(path: str | Path):
 
 
 def file_attrs(path: str | Path) -> dict[str, Any]:
-    """The file-level attributes (``splits`` decoded from JSON)."""
+    """The file-level attributes (``splits`` and ``anomaly_verification`` decoded from JSON)."""
     with open_episode_file(path) as f:
         attrs = {k: _plain(v) for k, v in f.attrs.items()}
-    if "splits" in attrs:
-        attrs["splits"] = json.loads(attrs["splits"])
+    for key in ("splits", "anomaly_verification"):
+        if key in attrs:
+            attrs[key] = json.loads(attrs[key])
     return attrs
 
 

@@ -4,7 +4,8 @@
 
 - per task: episodes kept, failed (from ``<file>.failures.json``), success rate, episode length;
 - for benchmark files, per anomaly (and compartment) and task: episodes, the share of abnormal
-  frames, and the distribution of ``t_anomaly``.
+  frames, and the distribution of ``t_anomaly``; and how often each anomaly's outcome check held
+  (:mod:`rcnf_gym.data.verification`).
 
 >>> rows = [{"task": 5, "kept": 49, "failed": 1, "lengths": [300, 320]}]
 >>> print(success_table(rows).splitlines()[-1])
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from rcnf_gym.data.episodes import episode_index, file_attrs, open_episode_file
+from rcnf_gym.data.verification import VERIFICATION_ATTR, episode_verified, rates_table, verification_rates
 
 
 def failure_records(path: str | Path) -> list[dict[str, Any]]:
@@ -134,11 +136,20 @@ def file_report(path: str | Path, by_task: bool = False) -> str:
         out += ["\n## Anomalies\n", benchmark_table(rows)]
         if by_task:
             out += ["\n", benchmark_table(rows, by_task=True)]
-        failed = [f for f in failure_records(path) if f.get("anomaly")]
+        failures = failure_records(path)
+        rates = attrs.get(VERIFICATION_ATTR) or verification_rates(episode_index(path).values(), failures)
+        if rates:
+            out += ["\n## Verified injections (the anomaly did what it says)\n", rates_table(rates)]
+        failed = [f for f in failures if f.get("anomaly")]
         if failed:
+            unverified = sum(f.get("verified") is False for f in failed)
             out.append(
-                f"\n{len(failed)} anomalous jobs left out (the anomaly never triggered or the run broke).\n"
+                f"\n{len(failed)} anomalous jobs left out ({unverified} with an unverified outcome; the others: "
+                "the anomaly never triggered or the run broke).\n"
             )
+        flagged = sum(episode_verified(a) is False for a in episode_index(path).values())
+        if flagged:
+            out.append(f"\n{flagged} kept episodes are flagged unverified (`--keep-unverified`).\n")
     return "".join(out)
 
 

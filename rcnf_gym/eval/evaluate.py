@@ -117,6 +117,7 @@ def evaluate(
     cache: str | Path | None = "default",
     backend: Backend | None = None,
     chunk_size: int | None = None,
+    unverified: bool = False,
 ) -> dict:
     """Score the benchmark with each detector; write tables, JSON and plots to ``out_dir``.
 
@@ -125,6 +126,8 @@ def evaluate(
     more detector, scores only what changed. ``backend`` (:func:`~rcnf_gym.eval.backends.make_backend`;
     default: this process) scores the episodes on its workers, ``chunk_size`` episodes a unit (default
     about four units per worker); the scores, and so every output file, are the same as here.
+    Episodes whose anomaly's outcome check failed (kept by ``build-benchmark --keep-unverified``)
+    are scored but left out of the tables unless ``unverified`` is set.
     """
     from tqdm import tqdm
 
@@ -161,6 +164,8 @@ def evaluate(
         if fresh and cache_dir is not None:
             save_entry(cache_dir, name, fingerprint, {e.name: e.scores for e in scored[name]})
             save_member_entries(cache_dir, detector, benchmark, scored[name])
+        if not unverified:
+            scored[name] = [e for e in scored[name] if e.verified is not False]
         warmups[name] = detector_window(detector) - 1
         if is_rcnf(detector):
             ablations.append(name)

@@ -160,6 +160,8 @@ class LiveEpisode:
     reason: str = ""
     t_anomaly: int = -1
     params: dict = field(default_factory=dict)
+    anomaly_type: str = ""
+    outcome: dict = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """What ``live_episodes.json`` records of the episode."""
@@ -173,23 +175,33 @@ class LiveEpisode:
             "length": self.length,
             "t_anomaly": self.t_anomaly,
             "anomaly_params": self.params,
+            "anomaly_outcome": self.outcome,
         }
 
 
-def _finish(episode: LiveEpisode, info: dict, params: dict) -> None:
-    """The benchmark's rule: an anomalous episode counts if its anomaly happened, a normal one if
-    the policy finished and LIBERO's success predicate holds. A wrong-task episode's anomaly is
-    its policy's parting from the intended task (``t_part``), labelled from there on."""
+def _finish(
+    episode: LiveEpisode, info: dict, params: dict, outcome: dict | None = None, unverified: bool = False
+) -> None:
+    """The benchmark's rule: an anomalous episode counts if its anomaly happened and its outcome
+    check did not fail (``unverified``: counted all the same), a normal one if the policy finished
+    and LIBERO's success predicate holds. A wrong-task episode's anomaly is its policy's parting
+    from the intended task (``t_part``), labelled from there on."""
     if episode.job.anomaly == WRONG_TASK:
         episode.t_anomaly = int(getattr(episode.policy, "t_part", -1))
         episode.labels = parting_labels(len(episode.labels), episode.t_anomaly).tolist()
         params = wrong_task_params(episode.job, episode.policy, info)
     else:
         episode.t_anomaly = int(info.get("t_anomaly", -1))
+        episode.anomaly_type = str(info.get("anomaly_type", ""))
     episode.params = {k: v.item() if isinstance(v, np.generic) else v for k, v in params.items()}
+    episode.outcome = dict(outcome or {})
     if episode.job.anomaly:
-        episode.kept = episode.t_anomaly >= 0
-        episode.reason = "" if episode.kept else "the anomaly never triggered"
+        verified = episode.outcome.get("verified")
+        episode.kept = episode.t_anomaly >= 0 and (verified is not False or unverified)
+        if episode.t_anomaly < 0:
+            episode.reason = "the anomaly never triggered"
+        elif not episode.kept:
+            episode.reason = f"the anomaly's outcome was not verified ({episode.outcome})"
         return
     done = bool(getattr(episode.policy, "done", True))
     success = bool(info.get("is_success", False))
@@ -216,6 +228,7 @@ def run_live(
     progress: bool = True,
     backend: Backend | None = None,
     wrong_task_factory: WrongTaskFactory | None = None,
+    unverified: bool = False,
 ) -> tuple[dict[str, list[EpisodeScores]], list[LiveEpisode]]:
     """Roll the jobs out and score every frame; returns the kept episodes per detector (in job
     order) and every episode's record.
@@ -243,6 +256,8 @@ def run_live(
             task's env as another task would and says where it parted from the intended task
             (``t_part``, ``-1`` if never; optionally ``phase_at_parting``); default (with the
             default ``policy_factory`` only): :func:`~rcnf_gym.data.wrong_task.wrong_task_expert`.
+        unverified: also keep anomalous episodes whose anomaly's outcome check failed (by
+            default they are left out, as ``build-benchmark`` leaves them out of its file).
     """
     if num_envs < 1:
         raise ValueError(f"num_envs={num_envs}; expected at least 1")
@@ -278,6 +293,7 @@ def run_live(
         "env_kwargs": dict(env_kwargs or {}),
         "env_factory": env_factory,
         "vectorization": vectorization,
+        "unverified": unverified,
     }
     episodes: list[LiveEpisode] = []
     if backend is None or backend.in_process:
@@ -303,7 +319,7 @@ def run_live(
                 EpisodeScores(
                     name=e.job.name,
                     task=e.task_name,
-                    anomaly=e.job.anomaly,
+                    anomaly=e.anomaly_type or e.job.anomaly,
                     scores=np.asarray(e.scores[name], dtype=np.float64),
                     labels=np.asarray(e.labels, dtype=np.int64),
                     threshold=resolve_threshold(
@@ -311,6 +327,7 @@ def run_live(
                     ),
                     t_anomaly=e.t_anomaly if e.job.anomaly else -1,
                     params=dict(e.params),
+                    verified=e.outcome.get("verified"),
                 )
             )
     return scored, episodes
@@ -350,6 +367,7 @@ def _run_task(
     env_factory,
     vectorization,
     bar,
+    unverified=False,
 ) -> list[LiveEpisode]:
     n = min(num_envs, len(jobs))
     fns = [partial(_sub_env, env_factory, task, max_steps, env_kwargs)] * n
@@ -423,9 +441,10 @@ def _run_task(
             idle_ended = np.array([running[i] is None and bool(env_ended[i]) for i in range(n)])
             if ended.any():
                 params = envs.call("anomaly_params")  # before the next reset draws new ones
+                outcomes = envs.call("anomaly_outcome")
                 for i in np.nonzero(ended)[0]:
                     episode = running[i]
-                    _finish(episode, info_now[i], dict(params[i]))
+                    _finish(episode, info_now[i], dict(params[i]), dict(outcomes[i]), unverified)
                     finished.append(episode)
                     bar.update(1)
                     if not episode.kept:
@@ -472,6 +491,7 @@ def evaluate_live(
     backend: Backend | None = None,
     split: str | None = None,
     wrong_task_factory: WrongTaskFactory | None = None,
+    unverified: bool = False,
 ) -> dict:
     """The offline evaluation's tables, JSON and plots, from live rollouts of the benchmark's jobs.
 
@@ -520,6 +540,7 @@ def evaluate_live(
         progress=progress,
         backend=backend,
         wrong_task_factory=wrong_task_factory,
+        unverified=unverified,
     )
     warmups = {name: detector_window(d) - 1 for name, d in detectors.items()}
     ablations = [name for name, d in detectors.items() if is_rcnf(d)]

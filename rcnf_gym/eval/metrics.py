@@ -1,5 +1,6 @@
 """Benchmark metrics from per-frame scores: frame-level ROC-AUC / AP (scikit-learn), per-episode
-TPR / TNR at a threshold, detection delay and false alarms.
+TPR / TNR at a threshold, detection delay and false alarms; onset AUC / AP (the first
+:data:`ONSET_FRAMES` frames from ``t_anomaly``) and the share detected within :data:`PROMPT_STEPS` steps.
 
 >>> import numpy as np
 >>> frame_metrics(np.array([0.1, 0.2, 0.9, 0.8]), np.array([0, 0, 1, 1]))
@@ -15,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+ONSET_FRAMES = 40  # onset AUC/AP: the first 40 frames from t_anomaly against the normal frames
+PROMPT_STEPS = 20  # "detected within 20 steps of t_anomaly": early enough for a recovery handler
 CONTROL_PERIOD_MS = 50.0  # LIBERO runs its controller at 20 Hz (Fetch at 25 Hz: TaskSpec.control_period_ms)
 
 
@@ -49,6 +52,29 @@ def frame_metrics(scores: np.ndarray, labels: np.ndarray) -> dict[str, float]:
     }
 
 
+def onset_metrics(
+    abnormal: Iterable[EpisodeScores], normal: Iterable[EpisodeScores], frames: int = ONSET_FRAMES
+) -> dict[str, float]:
+    """Frame AUC/AP of the first ``frames`` frames from each episode's ``t_anomaly`` against every
+    frame of the normal episodes: how well a detector separates the anomaly's onset, not its aftermath.
+
+    >>> a = EpisodeScores("a", "t", "x", np.array([0.1, 0.1, 0.9, 0.2]), np.array([0, 0, 1, 1]), 0.5, t_anomaly=2)
+    >>> n = EpisodeScores("n", "t", "", np.array([0.1, 0.3]), np.array([0, 0]), 0.5)
+    >>> onset_metrics([a], [n], frames=1)["auc"]
+    1.0
+    """
+    onset = [e.scores[e.t_anomaly : e.t_anomaly + frames] for e in abnormal if e.t_anomaly >= 0]
+    base = [e.scores for e in normal]
+    if not onset or not base:
+        return {"auc": float("nan"), "ap": float("nan")}
+    scores = np.concatenate([*onset, *base])
+    labels = np.concatenate(
+        [np.ones(sum(map(len, onset)), np.int64), np.zeros(sum(map(len, base)), np.int64)]
+    )
+    m = frame_metrics(scores, labels)
+    return {"auc": m["auc"], "ap": m["ap"]}
+
+
 def alarm_onsets(alarms: np.ndarray) -> int:
     """How many separate alarms (rising edges) a boolean alarm sequence holds."""
     a = np.asarray(alarms, dtype=bool)
@@ -79,6 +105,7 @@ class EpisodeScores:
     threshold: float | np.ndarray  # one per task, or one per frame (FailDetect's band)
     t_anomaly: int = -1
     params: dict = field(default_factory=dict)
+    verified: bool | None = None  # whether the anomaly's outcome check held (None: normal or unchecked)
 
     def alarms(self, warmup: int) -> np.ndarray:
         a = self.scores > self.threshold
@@ -116,6 +143,8 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
         per_task = list(row["per_task"].values())
         row["task_auc"] = float(np.mean([m["auc"] for m in per_task])) if per_task else float("nan")
         row["task_ap"] = float(np.mean([m["ap"] for m in per_task])) if per_task else float("nan")
+        onset = onset_metrics(abnormal, normal)
+        row["onset_auc"], row["onset_ap"] = onset["auc"], onset["ap"]
         outcomes = [episode_outcome(e.alarms(warmup), e.t_anomaly) for e in abnormal]
         delays = [o["delay_steps"] for o in outcomes if o["detected"]]
         delays_ms = [
@@ -127,6 +156,9 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
             episodes=len(abnormal),
             normal_episodes=len(normal),
             tpr=float(np.mean([o["detected"] for o in outcomes])),
+            detected_within_20=float(
+                np.mean([o["detected"] and o["delay_steps"] <= PROMPT_STEPS for o in outcomes])
+            ),
             tnr=float(np.mean([alarm_onsets(e.alarms(warmup)) == 0 for e in normal]))
             if normal
             else float("nan"),
@@ -140,6 +172,16 @@ def summarize(episodes: Iterable[EpisodeScores], warmup: int) -> dict[str, dict]
     if kinds:
         out["average"] = {
             key: float(np.nanmean([out[k][key] for k in kinds]))
-            for key in ("auc", "ap", "task_auc", "task_ap", "tpr", "tnr")
+            for key in (
+                "auc",
+                "ap",
+                "task_auc",
+                "task_ap",
+                "onset_auc",
+                "onset_ap",
+                "tpr",
+                "tnr",
+                "detected_within_20",
+            )
         }
     return out

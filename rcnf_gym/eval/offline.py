@@ -95,6 +95,7 @@ def score_benchmark(
             threshold=resolve_threshold(detector, attrs["task_name"], threshold, np.arange(length)),
             t_anomaly=int(attrs.get("t_anomaly", -1)),
             params=dict(attrs.get("anomaly_params") or {}),
+            verified=(attrs.get("anomaly_outcome") or {}).get("verified"),
         )
 
 

@@ -21,6 +21,10 @@ ANOMALY_TITLES = {
     "misplace": "Misplace",
     "spatial_misalignment": "Spatial Misalignment",
     "wrong_task": "Wrong-task rollout",
+    "freeze": "Freeze",
+    "push": "Push",
+    "relocate": "Relocate",
+    "fixture_change": "Fixture Change",
     "average": "Average",
 }
 
@@ -81,16 +85,21 @@ def _task_label(task: str) -> str:
 
 
 def episode_table(results: Mapping[str, Mapping[str, dict]]) -> str:
-    """Markdown: per-episode TPR / TNR at the threshold, detection delay, false alarms."""
-    head = "| detector | anomaly | episodes | TPR | TNR | delay (steps) | delay (ms) | false alarms / normal episode |"
-    rows = [head, "|---|---|---|---|---|---|---|---|"]
+    """Markdown: onset AUC / AP, and per episode at the threshold: TPR, the share detected within
+    20 steps of ``t_anomaly``, TNR, detection delay, false alarms."""
+    head = (
+        "| detector | anomaly | episodes | onset AUC | onset AP | TPR | detected within 20 steps | TNR "
+        "| delay (steps) | delay (ms) | false alarms / normal episode |"
+    )
+    rows = [head, "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, summary in results.items():
         for kind, row in summary.items():
             if kind == "average":
                 continue
             rows.append(
                 f"| {name} | {ANOMALY_TITLES.get(kind, kind)} | {row['episodes']} (+{row['normal_episodes']} normal) | "
-                f"{row['tpr']:.3f} | {row['tnr']:.3f} | {row['delay_steps']:.1f} | {row['delay_ms']:.0f} | "
+                f"{row.get('onset_auc', float('nan')):.3f} | {row.get('onset_ap', float('nan')):.3f} | "
+                f"{row['tpr']:.3f} | {row.get('detected_within_20', float('nan')):.3f} | {row['tnr']:.3f} | {row['delay_steps']:.1f} | {row['delay_ms']:.0f} | "
                 f"{row['false_alarms_per_normal_episode']:.2f} |"
             )
     return "\n".join(rows) + "\n"

@@ -1,13 +1,22 @@
 """Gymnasium wrappers: anomaly injection, detector monitoring, recovery handlers.
 
+The anomaly classes live in :mod:`rcnf_gym.anomalies`; the built-in ones are re-exported here.
+
 The stable-baselines3 pieces (``SB3RCNFMonitor``, ``SB3AnomalyPenalty``, ``SB3Policy``,
 ``sb3_policy_factory``, from :mod:`rcnf_gym.wrappers.sb3`) load on first access, so importing this
 package does not import SB3 or torch.
 """
 
-from rcnf_gym.wrappers.anomalies import Anomaly, GripperOpen, Slippage
-from rcnf_gym.wrappers.anomaly_injection import ANOMALIES, AnomalyInjectionWrapper, make_anomaly
-from rcnf_gym.wrappers.misplacement import Misplace, SpatialMisalignment
+from rcnf_gym.anomalies import (
+    ANOMALIES,
+    Anomaly,
+    GripperOpen,
+    Misplace,
+    Slippage,
+    SpatialMisalignment,
+    make_anomaly,
+)
+from rcnf_gym.wrappers.anomaly_injection import AnomalyInjectionWrapper
 from rcnf_gym.wrappers.monitor import RCNFMonitorWrapper, VectorRCNFMonitor
 from rcnf_gym.wrappers.recovery import ReplanWrapper, StateRollbackWrapper
 

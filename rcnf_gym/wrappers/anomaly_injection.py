@@ -8,6 +8,9 @@ an expert, an SB3 model or a VLA alike. Every step's (and reset's) ``info`` gets
 - ``t_anomaly``: -1 until it happens, then the step at which it started;
 - ``anomaly_active``: whether it is in effect now.
 
+``anomaly_outcome()`` says whether the anomaly's physical outcome happened (recorded with
+benchmark episodes); see :mod:`rcnf_gym.anomalies.base` for the hooks and their order.
+
 Frames are counted from the reset's observation (frame 0). The anomaly starts acting on the
 action taken at some frame ``k``; the first frame it affects, ``k + 1``, is ``t_anomaly``, and the
 label of frame ``t`` is 1 exactly when ``t >= t_anomaly``.
@@ -34,70 +37,24 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rcnf_gym.wrappers.anomalies import Anomaly, GripperOpen, Slippage
-from rcnf_gym.wrappers.misplacement import Misplace, SpatialMisalignment
+from rcnf_gym.anomalies import ANOMALIES, Anomaly, build_anomaly, make_anomaly
 
 RESET_OPTIONS = ("anomaly", "anomaly_kwargs")
-
-ANOMALIES: dict[str, type[Anomaly]] = {
-    cls.name: cls for cls in (GripperOpen, Slippage, SpatialMisalignment, Misplace)
-}
-
-
-def make_anomaly(anomaly: str | Anomaly, **kwargs: Any) -> Anomaly:
-    """An anomaly by name (``gripper_open``, ``slippage``, ``spatial_misalignment``,
-    ``misplace``) or as given.
-
-    >>> make_anomaly("slippage").name
-    'slippage'
-    """
-    if isinstance(anomaly, Anomaly):
-        if kwargs:
-            raise ValueError(f"anomaly kwargs {sorted(kwargs)} given with an Anomaly instance")
-        return anomaly
-    key = str(anomaly).lower().replace("-", "_")
-    key = {"gripperopen": "gripper_open", "spatialmisalignment": "spatial_misalignment"}.get(key, key)
-    if key not in ANOMALIES:
-        raise ValueError(f"unknown anomaly {anomaly!r}; expected one of {sorted(ANOMALIES)}")
-    return ANOMALIES[key](**kwargs)
-
-
-class NoAnomaly(Anomaly):
-    """The anomaly of a normal episode: never triggers, draws nothing, changes nothing."""
-
-    name = ""
-
-    def reset(self, env, np_random: np.random.Generator) -> None:
-        self.delay, self.target = 0, None
-
-    def triggered(self, env, obs: dict, info: dict, action: np.ndarray) -> bool:
-        return False
-
-    def params(self) -> dict[str, Any]:
-        return {}
-
-
-def build_anomaly(anomaly: str | Anomaly | None, **kwargs: Any) -> Anomaly:
-    """:func:`make_anomaly`, plus ``None`` or ``""`` for :class:`NoAnomaly` (a normal episode).
-
-    >>> build_anomaly(None).name, build_anomaly("slippage", delay=(0, 3)).delay_window
-    ('', (0, 3))
-    """
-    if anomaly is None or anomaly == "":
-        if kwargs:
-            raise ValueError(f"anomaly kwargs {sorted(kwargs)} given for no anomaly (anomaly={anomaly!r})")
-        return NoAnomaly()
-    return make_anomaly(anomaly, **kwargs)
+__all__ = ["ANOMALIES", "AnomalyInjectionWrapper", "build_anomaly", "make_anomaly", "make_anomaly_env"]
 
 
 class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
-    """Inject ``anomaly`` (a name, an :class:`Anomaly`, or None for none) once per episode.
+    """Inject ``anomaly`` (a registered name, a ``"module:Class"`` path, an :class:`Anomaly` class or
+    instance, or None for none) once per episode.
 
     Reset options (popped before the inner env sees them): ``anomaly`` switches the anomaly from
     this episode on, ``anomaly_kwargs`` are its arguments (only together with ``anomaly``).
+    An anomaly that does not apply to the env's task (``Anomaly.applies_to``) is refused at reset.
+    Once the anomaly's own scenario is over (``Anomaly.finished``, e.g. a misalignment's controller
+    has released the object and retreated), the step returns ``truncated=True``.
     """
 
-    def __init__(self, env: gym.Env, anomaly: str | Anomaly | None, **anomaly_kwargs: Any) -> None:
+    def __init__(self, env: gym.Env, anomaly: str | type | Anomaly | None, **anomaly_kwargs: Any) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, anomaly=anomaly, **anomaly_kwargs)
         gym.Wrapper.__init__(self, env)
         self.anomaly = build_anomaly(anomaly, **anomaly_kwargs)
@@ -109,6 +66,7 @@ class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     @property
     def anomaly_active(self) -> bool:
+        """Whether the anomaly has started this episode."""
         return self.t_anomaly >= 0
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -124,6 +82,7 @@ class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 f"reset option anomaly_kwargs={options['anomaly_kwargs']!r} without 'anomaly'; "
                 "expected both, e.g. {'anomaly': 'slippage', 'anomaly_kwargs': {'delay': (0, 5)}}"
             )
+        check_applies(self.anomaly, self.env)
         obs, info = self.env.reset(seed=seed, options=options or None)
         self.anomaly.reset(self.env, self.np_random)
         self.t, self.t_trigger, self.t_anomaly = 0, -1, -1
@@ -141,15 +100,30 @@ class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 self.t_anomaly = self.t + 1  # the first frame this step's action affects
                 self.anomaly.start(self.env, self._last_obs, self._last_info)
         if self.anomaly_active:
-            action = self.anomaly.transform_action(action, self._last_obs, self._last_info)
+            action = np.asarray(
+                self.anomaly.transform_action(self.env, action, self._last_obs, self._last_info),
+                dtype=np.float32,
+            )
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.t += 1
+        if self.anomaly_active:
+            self.anomaly.after_step(self.env, obs, info)
+            truncated = bool(truncated or self.anomaly.finished)
         self._last_obs, self._last_info = obs, info
         return obs, reward, terminated, truncated, self._label(info)
 
     def anomaly_params(self) -> dict[str, Any]:
         """This episode's anomaly parameters (``{}`` for a normal episode), as benchmark files record them."""
         return dict(self.anomaly.params())
+
+    def anomaly_outcome(self) -> dict[str, Any]:
+        """Whether this episode's anomaly did what it says so far (``Anomaly.outcome``):
+        ``{"verified": True | False | None, <the measured quantity>}``; ``{}`` for a normal episode."""
+        if not self.anomaly.name:
+            return {}
+        if not self.anomaly_active:
+            return {"verified": None, "reason": "the anomaly never started"}
+        return dict(self.anomaly.outcome(self.env))
 
     def close(self) -> None:
         self.anomaly.undo(self.env)
@@ -163,6 +137,20 @@ class AnomalyInjectionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         # an anomaly that ends by itself (a transient one) says so through its ``active``
         info["anomaly_active"] = bool(self.anomaly_active and getattr(self.anomaly, "active", True))
         return info
+
+
+def check_applies(anomaly: Anomaly, env: gym.Env) -> None:
+    """Raise ``ValueError`` when ``anomaly`` cannot happen on ``env``'s task, naming the tasks it can."""
+    spec = getattr(env.unwrapped, "spec_task", None)
+    if spec is None or anomaly.applies_to(spec):
+        return
+    from rcnf_gym.envs.tasks import INDEXED_TASKS
+
+    fits = [t.index for t in INDEXED_TASKS if anomaly.applies_to(t)]
+    raise ValueError(
+        f"anomaly {anomaly.name!r} does not apply to task {spec.index} ({spec.name}); "
+        f"it applies to task indices {fits}"
+    )
 
 
 def make_anomaly_env(

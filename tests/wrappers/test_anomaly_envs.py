@@ -1,7 +1,6 @@
 """The registered LiberoAnomaly-* ids: gymnasium's checker, vector envs, info types."""
 
 import gymnasium as gym
-import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
@@ -53,14 +52,16 @@ def test_anomaly_wrappers_work_inside_async_vector_env():
 
 
 def test_spatial_misalignment_needs_the_book_task():
+    from rcnf_gym.envs.tasks import resolve_task
     from rcnf_gym.wrappers import make_anomaly
+    from rcnf_gym.wrappers.anomaly_injection import check_applies
 
     anomaly = make_anomaly("spatial_misalignment")
 
     class NotBook:
-        unwrapped = type(
-            "U", (), {"spec_task": type("S", (), {"object_names": ("mug",), "name": "mugs"})()}
-        )()
+        unwrapped = type("U", (), {"spec_task": resolve_task(4)})()
 
-    with pytest.raises(ValueError, match="needs the book task"):
-        anomaly.reset(NotBook(), np.random.default_rng(0))
+    with pytest.raises(
+        ValueError, match=r"'spatial_misalignment' does not apply to task 4 .*indices \[5, 10, 11, 12\]"
+    ):
+        check_applies(anomaly, NotBook())

@@ -8,10 +8,10 @@ are real Fetch.
 import numpy as np
 import pytest
 
+from rcnf_gym.anomalies import Slippage
 from rcnf_gym.envs.fetch_env import FetchPickPlaceEnv
 from rcnf_gym.experts import make_expert
 from rcnf_gym.wrappers import AnomalyInjectionWrapper, RCNFMonitorWrapper
-from rcnf_gym.wrappers.anomalies import Slippage
 from rcnf_gym.wrappers.recovery import StateRollbackWrapper
 
 

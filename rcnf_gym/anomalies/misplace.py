@@ -1,12 +1,8 @@
-"""Misplacement anomalies: from ``t_anomaly`` the arm carries the held object to a wrong place.
+"""Misplace: from ``t_anomaly`` the arm carries the held object to a wrong place on the table.
 
-A small goal-reaching controller inside the anomaly overrides the policy (through the env's
-adapter, :meth:`~rcnf_gym.envs.adapter.RobotSceneAdapter.reach_action`), so it works under any
-policy and on any robot family:
-
-- :class:`SpatialMisalignment` (LIBERO book task): into a wrong compartment of the caddy;
-- :class:`Misplace` (any scene whose goal is a pose in ``info["object_poses"]``, e.g. Fetch): onto
-  the table a set distance away from the goal.
+A small goal-reaching controller inside the anomaly overrides the policy through the env's adapter
+(:meth:`~rcnf_gym.envs.adapter.RobotSceneAdapter.reach_action`), so it works under any policy and
+on any robot family whose goal is a pose in ``info["object_poses"]`` (Fetch).
 """
 
 from __future__ import annotations
@@ -15,86 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from rcnf_gym.anomalies.scene import HoldTracker, HoldTriggered
 from rcnf_gym.envs.adapter import adapter_for, eef_position
-from rcnf_gym.wrappers.anomalies import Anomaly, HoldTracker, HoldTriggered
-
-COMPARTMENTS = ("left", "front", "right")
-
-
-class SpatialMisalignment(Anomaly):
-    """Book task: from ``t_anomaly`` the arm carries the book to a wrong compartment of the caddy.
-
-    A small goal-reaching controller inside the anomaly overrides the policy: it carries the held
-    book at a safe height over the ``compartment``'s region, lowers it until the book's origin is
-    inside the region box (LIBERO's ``In``), then releases and retreats.
-
-    Args:
-        compartment: ``"left"``, ``"front"``, ``"right"``, or ``None`` to draw one per episode.
-    """
-
-    name = "spatial_misalignment"
-    default_delay = (0, 15)
-    carry_height = 1.20
-
-    def __init__(self, delay: tuple[int, int] | None = None, compartment: str | None = None) -> None:
-        super().__init__(delay)
-        if compartment is not None and compartment not in COMPARTMENTS:
-            raise ValueError(f"compartment={compartment!r}; expected one of {COMPARTMENTS} or None")
-        self.fixed_compartment = compartment
-        self.compartment = compartment or COMPARTMENTS[0]
-        self.tracker = HoldTracker(lift=0.05)
-        self.stage = "carry"
-        self.stage_steps = 0
-
-    def reset(self, env, np_random) -> None:
-        super().reset(env, np_random)
-        spec = env.unwrapped.spec_task
-        if "black_book_1" not in spec.object_names:
-            raise ValueError(f"spatial misalignment needs the book task; got {spec.name!r}")
-        self.compartment = self.fixed_compartment or COMPARTMENTS[int(np_random.integers(len(COMPARTMENTS)))]
-        self.tracker.reset(env)
-        self.stage, self.stage_steps = "carry", 0
-
-    @property
-    def region(self) -> str:
-        return f"desk_caddy_1_{self.compartment}_contain_region"
-
-    def triggered(self, env, obs, info, action) -> bool:
-        name = self.tracker.held_and_lifted(env, obs, info)
-        if name == "black_book_1":
-            self.target = name
-            return True
-        return False
-
-    def transform_action(self, action, obs, info) -> np.ndarray:
-        from rcnf_gym.experts.primitives import pose_action
-
-        eef = np.asarray(obs["robot_state"][9:12], dtype=np.float64)
-        quat = np.asarray(obs["robot_state"][12:16], dtype=np.float64)
-        box = info["regions"][self.region]
-        book = info["object_poses"]["black_book_1"][:3]
-        offset = eef - book  # keep the grasp: steer the book origin, not the hand
-        self.stage_steps += 1
-        if self.stage == "carry":
-            goal = np.array([box[0] + offset[0], box[1] + offset[1], self.carry_height])
-            if np.linalg.norm(goal[:2] - eef[:2]) < 0.01 or self.stage_steps > 120:
-                self.stage, self.stage_steps = "lower", 0
-            return pose_action(eef, quat, goal, quat, 1.0, max_speed=0.8)
-        if self.stage == "lower":
-            target_z = box[2] - 0.3 * box[5]  # origin in the lower part of the region box
-            goal = np.array([box[0] + offset[0], box[1] + offset[1], target_z + offset[2]])
-            if book[2] < box[2] or self.stage_steps > 120:
-                self.stage, self.stage_steps = "release", 0
-            return pose_action(eef, quat, goal, quat, 1.0, max_speed=0.4)
-        if self.stage == "release":
-            if self.stage_steps > 15:
-                self.stage, self.stage_steps = "retreat", 0
-            return np.array([0, 0, 0, 0, 0, 0, -1], np.float32)
-        goal = np.array([eef[0], eef[1], self.carry_height + 0.05])
-        return pose_action(eef, quat, goal, quat, -1.0, max_speed=0.5)
-
-    def params(self) -> dict[str, Any]:
-        return {**super().params(), "compartment": self.compartment}
 
 
 class Misplace(HoldTriggered):
@@ -117,6 +35,8 @@ class Misplace(HoldTriggered):
 
     name = "misplace"
     default_delay = (0, 5)
+    check = "at the episode's end the object lies at least 10 cm from the goal in the table plane"
+    min_miss = 0.10
 
     def __init__(
         self,
@@ -141,6 +61,7 @@ class Misplace(HoldTriggered):
         self.place = np.zeros(3)
         self.draw = (0.0, 0.0)
         self.stage, self.stage_steps = "carry", 0
+        self.last: tuple[np.ndarray, np.ndarray] | None = None
 
     def reset(self, env, np_random) -> None:
         super().reset(env, np_random)
@@ -148,6 +69,7 @@ class Misplace(HoldTriggered):
         self.adapter = adapter_for(env)
         self.draw = (float(np_random.uniform(*self.distance_window)), float(np_random.uniform(0, 2 * np.pi)))
         self.stage, self.stage_steps = "carry", 0
+        self.last = None
 
     def start(self, env, obs, info) -> None:
         poses = info["object_poses"]
@@ -171,7 +93,7 @@ class Misplace(HoldTriggered):
                 break
         return np.array([best[0], best[1], rest_z])
 
-    def transform_action(self, action, obs, info) -> np.ndarray:
+    def transform_action(self, env, action, obs, info) -> np.ndarray:
         eef = eef_position(obs)
         held = info["object_poses"][self.target][:3]
         offset = eef - held  # keep the grasp: steer the object, not the hand
@@ -190,6 +112,19 @@ class Misplace(HoldTriggered):
                 self.stage, self.stage_steps = "retreat", 0
             return self.adapter.reach_action(obs, eef, close=False)
         return self.adapter.reach_action(obs, eef + np.array([0, 0, 0.1]), close=False, max_speed=0.5)
+
+    def after_step(self, env, obs, info) -> None:
+        self.last = (
+            np.asarray(info["object_poses"][self.target][:3]),
+            np.asarray(info["object_poses"][self.goal_name][:3]),
+        )
+
+    def outcome(self, env) -> dict[str, Any]:
+        if self.last is None:
+            return {"verified": None}
+        held, goal = self.last
+        miss = float(np.linalg.norm(held[:2] - goal[:2]))
+        return {"verified": bool(miss >= self.min_miss), "miss_m": round(miss, 4)}
 
     def params(self) -> dict[str, Any]:
         return {
