@@ -285,6 +285,9 @@ def collect_one(
     summary = {**asdict(job), "name": job.name, "success": success, "reason": reason, "length": length}
     if job.anomaly:
         summary["verified"] = verified
+        summary["anomaly_type"] = (
+            episode["attrs"].get("anomaly_type", job.anomaly) if episode else job.anomaly
+        )
     if success:
         write_episode_file(parts / f"{job.name}.h5", [(job.name, episode)], {"part": True})
     else:

@@ -132,7 +132,8 @@ def file_report(path: str | Path, by_task: bool = False) -> str:
         success_table(success_rows(path)),
     ]
     rows = benchmark_rows(path)
-    if attrs.get("benchmark") or any(r["anomaly"] != "normal" for r in rows):
+    anomalous = any(r["anomaly"] != "normal" for r in rows) or VERIFICATION_ATTR in attrs
+    if attrs.get("benchmark") or anomalous:
         out += ["\n## Anomalies\n", benchmark_table(rows)]
         if by_task:
             out += ["\n", benchmark_table(rows, by_task=True)]

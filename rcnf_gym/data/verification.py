@@ -32,7 +32,8 @@ def verification_rates(
     """anomaly -> task index (as a string, and ``"all"``) -> triggered, verified, unchecked, rate.
 
     ``kept``: the attributes of a file's episodes; ``failures``: failure records of episodes left
-    out for an unverified outcome (``verified: False``). Normal episodes and anomalies that never
+    out for an unverified outcome (``verified: False``; the anomaly's name in ``anomaly_type``,
+    else ``anomaly``). Normal episodes and anomalies that never
     triggered do not count. ``rate`` is verified / (triggered - unchecked).
     """
     counts: dict[str, dict[str, list[int]]] = {}
@@ -50,7 +51,7 @@ def verification_rates(
             add(anomaly, int(attrs["task_index"]), episode_verified(attrs))
     for record in failures:
         if record.get("verified") is False:
-            add(str(record["anomaly"]), int(record["task_index"]), False)
+            add(str(record.get("anomaly_type") or record["anomaly"]), int(record["task_index"]), False)
     return {
         anomaly: {
             task: {

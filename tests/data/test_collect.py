@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from rcnf_gym.data.collect import SPLITS, collect, demo_jobs, parts_dir_for, split_of
-from rcnf_gym.data.episodes import episode_index, iter_episodes
+from rcnf_gym.data.episodes import episode_index, file_attrs, iter_episodes
 
 
 def test_splits_partition_the_fifty_init_states():
@@ -94,8 +94,33 @@ def test_benchmark_jobs_run_under_their_anomaly_and_record_labels(tmp_path):
     t = slip["attrs"]["t_anomaly"]
     assert slip["attrs"]["anomaly_type"] == "slippage" and t > 0
     assert slip["anomaly_label"].tolist() == [int(k >= t) for k in range(len(slip["anomaly_label"]))]
+    assert slip["anomaly_active"][t:].all() and not slip["anomaly_active"][:t].any()
+    outcome = slip["attrs"]["anomaly_outcome"]
+    assert outcome["verified"] is True and outcome["drop_m"] >= 0.05  # the book really fell
     normal = next(e for n, e in episodes.items() if not n.endswith("_slippage"))
     assert "anomaly_label" not in normal and normal["attrs"]["success"]
+    rates = file_attrs(out)["anomaly_verification"]["slippage"]
+    assert rates["all"] == rates["5"] == {"triggered": 1, "verified": 1, "unchecked": 0, "rate": 1.0}
+
+
+def test_an_unverified_injection_is_left_out_and_kept_only_when_asked(tmp_path):
+    from rcnf_gym.data.collect import EpisodeJob
+    from rcnf_gym.data.stats import file_report
+
+    job = EpisodeJob(5, 41, 5_123_456, "user_anomalies:ImpossibleGripperOpen")
+    report = collect([job], tmp_path / "strict.h5", workers=1, progress=False)
+    assert report["kept"] == 0 and len(report["failures"]) == 1
+    assert "outcome was not verified" in report["failures"][0]["reason"]
+    assert report["verification"]["impossible_gripper_open"]["all"]["rate"] == 0.0
+    assert "0/1 (0.0%)" in file_report(tmp_path / "strict.h5")
+
+    kept = collect([job], tmp_path / "kept.h5", workers=1, progress=False, keep_unverified=True)
+    assert kept["kept"] == 1 and not kept["failures"]
+    (attrs,) = episode_index(tmp_path / "kept.h5").values()
+    assert (
+        attrs["anomaly_outcome"]["verified"] is False and attrs["anomaly_type"] == "impossible_gripper_open"
+    )
+    assert "1 kept episodes are flagged unverified" in file_report(tmp_path / "kept.h5")
 
 
 def test_validation_benchmark_jobs_share_no_init_state_or_seed_with_test_or_demos():

@@ -182,3 +182,27 @@ def test_a_wrong_task_file_is_named_in_its_tables(tmp_path):
     _benchmark(tmp_path / "wrong.h5", kind=WRONG_TASK_BENCHMARK)
     evaluate(tmp_path / "wrong.h5", [ckpt.parent], tmp_path / "out", progress=False)
     assert f"on {WRONG_TASK_BENCHMARK}**" in (tmp_path / "out" / "results.md").read_text()
+
+
+def test_unverified_episodes_are_left_out_unless_asked_for(tmp_path):
+    bench = tmp_path / "bench.h5"
+    episodes = []
+    for k in range(6):
+        ep = fake_episode(30, seed=k, init_state_id=40 + k)
+        if k % 2:
+            ep["points"][15:] += 0.8
+            ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
+            outcome = {"verified": k != 5, "drop_m": 0.1 if k != 5 else 0.0}  # episode 5 did not happen
+            ep["attrs"].update(
+                anomaly_type="slippage", t_anomaly=15, anomaly_params={}, anomaly_outcome=outcome
+            )
+        episodes.append((f"ep{k}", ep))
+    write_episode_file(bench, episodes, {"benchmark": "LIBERO-Anomaly-10"})
+    _, ckpt = _detector(tmp_path)
+    verified = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)
+    assert verified["maha"]["slippage"]["episodes"] == 2
+    everything = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, unverified=True)
+    assert everything["maha"]["slippage"]["episodes"] == 3
+    row = verified["maha"]["slippage"]
+    assert 0.0 <= row["onset_auc"] <= 1.0 and 0.0 <= row["detected_within_20"] <= 1.0
+    assert "onset AUC" in (tmp_path / "eval" / "results.md").read_text()

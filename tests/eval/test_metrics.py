@@ -91,3 +91,15 @@ def test_report_has_the_per_task_tables(tmp_path):
     )
     text = write_report({"det": summary}, tmp_path).read_text()
     assert "averaged over the tasks" in text and "**Per task: frame-level" in text
+
+
+def test_onset_metrics_use_only_the_first_frames_after_t_anomaly():
+    from rcnf_gym.eval.metrics import EpisodeScores, onset_metrics, summarize
+
+    late = np.r_[np.zeros(10), np.zeros(40), np.full(10, 5.0)]  # fires only 40 frames after t_anomaly
+    labels = (np.arange(60) >= 10).astype(int)
+    abnormal = EpisodeScores("a", "T", "x", late, labels, 1.0, t_anomaly=10)
+    normal = EpisodeScores("n", "T", "", np.zeros(60) + 0.1, np.zeros(60, int), 1.0)
+    assert onset_metrics([abnormal], [normal])["auc"] < 0.5  # the onset window scores as low as normal
+    row = summarize([abnormal, normal], warmup=0)["x"]
+    assert row["tpr"] == 1.0 and row["detected_within_20"] == 0.0 and row["auc"] > row["onset_auc"]
