@@ -144,6 +144,12 @@ def test_unknown_anomaly_and_bad_delay_raise_clear_errors():
         make_anomaly("spatial_misalignment", compartment="back")
 
 
+def test_a_class_is_accepted_like_its_name():
+    by_class = rollout(AnomalyInjectionWrapper(ToyArm(), GripperOpen, delay=(2, 2)), seed=0)
+    by_name = rollout(AnomalyInjectionWrapper(ToyArm(), "gripper_open", delay=(2, 2)), seed=0)
+    assert by_class[-1]["t_anomaly"] == by_name[-1]["t_anomaly"] == 10
+
+
 def test_names_are_accepted_in_several_spellings():
     for spelling in ("slippage", "Slippage", "gripper-open", "GripperOpen", "spatial_misalignment"):
         assert make_anomaly(spelling).name in ("slippage", "gripper_open", "spatial_misalignment")
