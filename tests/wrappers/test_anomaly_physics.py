@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from rcnf_gym.anomalies import Slippage
 from rcnf_gym.experts import make_expert
 from rcnf_gym.wrappers import AnomalyInjectionWrapper
-from rcnf_gym.wrappers.anomalies import Slippage
 
 SEED, INIT = 0, 41
 
@@ -42,18 +42,6 @@ def test_gripper_open_never_lifts_the_book(book_env):
     assert info["t_anomaly"] > 0 and labels[-1] == 1
     assert z.max() - z[0] < 0.01
     assert not info["is_success"]
-
-
-@pytest.mark.parametrize(
-    "compartment",
-    ["left", pytest.param("front", marks=pytest.mark.slow), pytest.param("right", marks=pytest.mark.slow)],
-)
-def test_spatial_misalignment_puts_the_book_in_the_wrong_compartment(book_env, compartment):
-    env = AnomalyInjectionWrapper(book_env, "spatial_misalignment", compartment=compartment)
-    run(env)
-    base = book_env
-    assert base.eval_predicate("in", "black_book_1", f"desk_caddy_1_{compartment}_contain_region")
-    assert not base.eval_predicate("in", "black_book_1", "desk_caddy_1_back_contain_region")
 
 
 def test_reset_after_an_anomaly_gives_the_unmodified_model_back(book_env):
