@@ -21,6 +21,16 @@ def book_env():
 
 
 @pytest.fixture(scope="session")
+def microwave_env():
+    """Task 9 (mug into the microwave, close it): the scene of the fixture-change tests."""
+    from rcnf_gym.envs.libero_env import LiberoEnv
+
+    env = LiberoEnv(task=9)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="session")
 def book_seg_env():
     from rcnf_gym.envs.libero_env import LiberoEnv
 

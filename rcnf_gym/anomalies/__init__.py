@@ -6,6 +6,7 @@ entry-point group, ``"module:Class"`` paths).
 """
 
 from rcnf_gym.anomalies.base import Anomaly, NoAnomaly
+from rcnf_gym.anomalies.fixture_change import FixtureChange
 from rcnf_gym.anomalies.gripper_open import GripperOpen
 from rcnf_gym.anomalies.misplace import Misplace
 from rcnf_gym.anomalies.registry import (
@@ -18,10 +19,11 @@ from rcnf_gym.anomalies.registry import (
     make_anomaly,
     register,
 )
+from rcnf_gym.anomalies.relocate import Relocate
 from rcnf_gym.anomalies.slippage import Slippage
 from rcnf_gym.anomalies.spatial_misalignment import COMPARTMENTS, SpatialMisalignment
 
-for _cls in (GripperOpen, Slippage, SpatialMisalignment, Misplace):
+for _cls in (GripperOpen, Slippage, SpatialMisalignment, Misplace, Relocate, FixtureChange):
     register(_cls)
     BUILT_IN.add(_cls.name)
 
@@ -29,9 +31,11 @@ __all__ = [
     "ANOMALIES",
     "COMPARTMENTS",
     "Anomaly",
+    "FixtureChange",
     "GripperOpen",
     "Misplace",
     "NoAnomaly",
+    "Relocate",
     "Slippage",
     "SpatialMisalignment",
     "anomaly_class",

@@ -26,6 +26,7 @@ EDITABLE_MODEL_FIELDS = (
     "dof_armature",
     "jnt_range",
     "jnt_stiffness",
+    "qpos_spring",
     "actuator_gainprm",
     "actuator_biasprm",
     "opt.gravity",

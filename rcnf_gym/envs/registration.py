@@ -1,13 +1,14 @@
 """Registration of every rcnf-gym environment id with gymnasium (string entry points, no heavy import).
 
 The Fetch family: ``FetchPickPlace-v0`` (:class:`rcnf_gym.envs.fetch_env.FetchPickPlaceEnv`, a
-``TimeLimit`` of 100 steps) and ``FetchAnomaly-{GripperOpen,Slippage,Misplace}-v0`` (and
+``TimeLimit`` of 100 steps) and ``FetchAnomaly-<Name>-v0`` for each anomaly that applies to it (and
 ``FetchAnomaly-v0``, ``anomaly=``) wrapping it the same way.
 
 ``gym.make("Libero10-v0", task=5)`` builds :class:`rcnf_gym.envs.libero_env.LiberoEnv` behind a
 ``TimeLimit`` of 520 steps (lerobot/OpenVLA's libero_10 horizon; ``max_episode_steps=`` changes it).
-``LiberoAnomaly-*-v0`` wrap it in :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` (same kwargs,
-plus ``anomaly=`` for ``LiberoAnomaly-v0`` and ``anomaly_kwargs=`` for all).
+``LiberoAnomaly-<Name>-v0`` wrap it in :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` (same
+kwargs, plus ``anomaly=`` for ``LiberoAnomaly-v0`` and ``anomaly_kwargs=`` for all), one id per
+built-in family; an anomaly that applies to some tasks only builds its :data:`DEFAULT_TASKS` entry.
 """
 
 from __future__ import annotations
@@ -24,12 +25,18 @@ FETCH_ANOMALY_IDS = {
     "FetchAnomaly-GripperOpen-v0": "gripper_open",
     "FetchAnomaly-Slippage-v0": "slippage",
     "FetchAnomaly-Misplace-v0": "misplace",
+    "FetchAnomaly-Relocate-v0": "relocate",
 }
 ANOMALY_IDS = {
     "LiberoAnomaly-GripperOpen-v0": "gripper_open",
     "LiberoAnomaly-Slippage-v0": "slippage",
     "LiberoAnomaly-SpatialMisalignment-v0": "spatial_misalignment",
+    "LiberoAnomaly-Relocate-v0": "relocate",
+    "LiberoAnomaly-FixtureChange-v0": "fixture_change",
 }
+DEFAULT_TASKS = {"spatial_misalignment": 5, "fixture_change": 9}
+"""the task an id builds unless ``task=`` says otherwise, for anomalies that apply to some tasks only
+(the book task's compartments; the microwave door of task 9, also the drawer of 3, the knob of 2 and 8)"""
 
 
 def register_envs() -> None:
@@ -51,8 +58,8 @@ def register_envs() -> None:
     for env_id, anomaly in ANOMALY_IDS.items():
         if env_id not in gym.registry:
             kwargs = {"horizon": None, "anomaly": anomaly}
-            if anomaly == "spatial_misalignment":
-                kwargs["task"] = 5  # the book task, the only one with wrong compartments
+            if anomaly in DEFAULT_TASKS:
+                kwargs["task"] = DEFAULT_TASKS[anomaly]
             gym.register(
                 id=env_id, entry_point=ANOMALY_ENTRY_POINT, max_episode_steps=MAX_EPISODE_STEPS, kwargs=kwargs
             )

@@ -16,9 +16,11 @@ from stable_baselines3.common.env_checker import check_env
 
 import rcnf_gym  # noqa: F401  (registers the ids)
 import rcnf_gym.envs.libero_env as libero_env
-from rcnf_gym.envs.registration import ANOMALY_IDS, FETCH_ANOMALY_IDS
+from rcnf_gym.envs.registration import ANOMALY_IDS, DEFAULT_TASKS, FETCH_ANOMALY_IDS
 
 ENV_IDS = ["Libero10-v0", "LiberoAnomaly-v0", *ANOMALY_IDS]
+TASK_OF = {env_id: DEFAULT_TASKS.get(ANOMALY_IDS.get(env_id), 5) for env_id in ENV_IDS}
+"""the book task, but the microwave task (9) for an anomaly that needs its door"""
 POINTS_SHAPE_WARNING = "Your observation points has an unconventional shape"
 
 
@@ -35,22 +37,25 @@ def assert_only_the_points_shape_warning(messages):
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
-def test_sb3_check_env_passes_on_every_id(env_id, book_env, monkeypatch):
+def test_sb3_check_env_passes_on_every_id(env_id, book_env, microwave_env, monkeypatch):
+    task = TASK_OF[env_id]
+    scene = microwave_env if task == 9 else book_env
+
     def shared_scene(**kwargs):
-        assert kwargs == {"task": 5, "horizon": None}, kwargs
-        return book_env
+        assert kwargs == {"task": task, "horizon": None}, kwargs
+        return scene
 
     monkeypatch.setattr(libero_env, "LiberoEnv", shared_scene)
-    monkeypatch.setattr(book_env, "spec", book_env.spec)  # gym.make sets the shared scene's spec: undo it
-    env = gym.make(env_id, task=5)  # not closed: the scene is the session's shared one
-    assert env.unwrapped is book_env
+    monkeypatch.setattr(scene, "spec", scene.spec)  # gym.make sets the shared scene's spec: undo it
+    env = gym.make(env_id, task=task)  # not closed: the scene is the session's shared one
+    assert env.unwrapped is scene
     assert_only_the_points_shape_warning(sb3_warnings(env))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_sb3_check_env_passes_on_every_id_with_its_own_scene(env_id):
-    env = gym.make(env_id, task=5)
+    env = gym.make(env_id, task=TASK_OF[env_id])
     try:
         assert_only_the_points_shape_warning(sb3_warnings(env))
     finally:

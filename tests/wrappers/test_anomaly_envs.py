@@ -5,7 +5,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import rcnf_gym  # noqa: F401
-from rcnf_gym.envs.registration import ANOMALY_IDS
+from rcnf_gym.envs.registration import ANOMALY_IDS, DEFAULT_TASKS
 from rcnf_gym.wrappers import AnomalyInjectionWrapper
 
 LABEL_KEYS = ("anomaly_label", "anomaly_type", "t_anomaly", "anomaly_active")
@@ -19,8 +19,9 @@ def test_every_anomaly_id_is_registered_with_the_libero_kwargs():
 
 
 @pytest.mark.parametrize("anomaly", sorted(set(ANOMALY_IDS.values())))
-def test_check_env_passes_with_each_anomaly(book_env, anomaly):
-    env = AnomalyInjectionWrapper(book_env, anomaly)
+def test_check_env_passes_with_each_anomaly(book_env, microwave_env, anomaly):
+    scene = microwave_env if DEFAULT_TASKS.get(anomaly) == 9 else book_env
+    env = AnomalyInjectionWrapper(scene, anomaly)
     check_env(env, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert all(key in info for key in LABEL_KEYS) and info["anomaly_type"] == anomaly
