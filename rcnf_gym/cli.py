@@ -232,7 +232,7 @@ def _demo(args: argparse.Namespace) -> int:
     """The whole pipeline, small: book-task demos, brief RC-NF training, three anomalies, the table."""
     from rcnf_gym.demo import run_demo
 
-    run_demo(args.out, epochs=args.epochs, workers=args.workers)
+    run_demo(args.out, epochs=args.epochs, workers=args.workers, suite=args.suite)
     return 0
 
 
@@ -385,6 +385,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/demo")
     p.add_argument("--epochs", type=int, default=8)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument(
+        "--suite",
+        choices=("paper", "extended"),
+        default="paper",
+        help="extended: also the extended families on the book task, and Mahalanobis and kNN beside RC-NF",
+    )
     p.set_defaults(func=_demo)
 
     p = sub.add_parser("stats", help=_stats.__doc__)

@@ -33,10 +33,22 @@ def demo_jobs(episodes: dict[str, int] = DEMO_EPISODES) -> list[EpisodeJob]:
     return jobs
 
 
-def benchmark_jobs(per_anomaly: int = 2) -> list[EpisodeJob]:
-    """A small LIBERO-Anomaly-10 slice on the book task: each anomaly, each compartment, normals."""
+def benchmark_jobs(per_anomaly: int = 2, suite: str = "paper") -> list[EpisodeJob]:
+    """A small LIBERO-Anomaly-10 slice on the book task: each anomaly, each compartment, normals
+    (``suite="extended"``: also each extended family that applies to the book task).
+
+    >>> sorted({j.anomaly for j in benchmark_jobs()}), len(benchmark_jobs())
+    (['', 'gripper_open', 'slippage', 'spatial_misalignment'], 14)
+    """
+    from rcnf_gym.data.benchmark import EXTENDED_ANOMALIES, SUITES, anomaly_applies
+
+    if suite not in SUITES:
+        raise ValueError(f"suite={suite!r}; expected one of {list(SUITES)}")
     variants = [("gripper_open", ())] * per_anomaly + [("slippage", ())] * per_anomaly
     variants += [("spatial_misalignment", (("compartment", c),)) for c in COMPARTMENTS]
+    if suite == "extended":
+        extra = [a for a in EXTENDED_ANOMALIES if anomaly_applies(a, BOOK_TASK_INDEX)]
+        variants += [(a, ()) for a in extra for _ in range(per_anomaly)]
     variants += [("", ())] * len(variants)
     test = SPLITS["test"]
     return [
@@ -47,8 +59,12 @@ def benchmark_jobs(per_anomaly: int = 2) -> list[EpisodeJob]:
     ]
 
 
-def run_demo(out: str | Path = "runs/demo", epochs: int = 8, workers: int = 2) -> dict:
-    """Run the four steps into ``out``; returns the evaluation results."""
+def run_demo(out: str | Path = "runs/demo", epochs: int = 8, workers: int = 2, suite: str = "paper") -> dict:
+    """Run the four steps into ``out``; returns the evaluation results.
+
+    ``suite="extended"`` rolls the extended families out too (into ``benchmark_extended.h5``) and
+    evaluates the Mahalanobis and kNN baselines beside RC-NF (trained on the same demonstrations).
+    """
     from rcnf_gym.cli import main
     from rcnf_gym.eval.evaluate import evaluate
 
@@ -69,17 +85,24 @@ def run_demo(out: str | Path = "runs/demo", epochs: int = 8, workers: int = 2) -
             "--resume",
         ]
     )
+    detectors = [out / "rcnf"]
+    if suite == "extended":
+        for kind in ("mahalanobis", "knn"):
+            main(
+                ["train-baseline", "--kind", kind, "--data", str(out / "demos.h5"), "--out", str(out / kind)]
+            )
+            detectors.append(out / kind)
     print("[3/4] rolling out the anomalies on held-out init states")
+    bench = out / ("benchmark.h5" if suite == "paper" else f"benchmark_{suite}.h5")
     collect(
-        benchmark_jobs(),
-        out / "benchmark.h5",
+        benchmark_jobs(suite=suite),
+        bench,
         workers=workers,
-        file_attrs={"benchmark": "LIBERO-Anomaly-10 (demo slice)"},
+        file_attrs={"benchmark": "LIBERO-Anomaly-10 (demo slice)", "benchmark_suite": suite},
     )
     print("[4/4] evaluating")
-    results = evaluate(out / "benchmark.h5", [out / "rcnf"], out / "eval")
-    print((out / "eval" / "results.md").read_text())
-    print(
-        f"score curves: {out / 'eval' / 'score_curves_rcnf.png'}; done in {time.perf_counter() - start:.0f} s"
-    )
+    eval_dir = out / ("eval" if suite == "paper" else f"eval_{suite}")
+    results = evaluate(bench, detectors, eval_dir)
+    print((eval_dir / "results.md").read_text())
+    print(f"score curves: {eval_dir / 'score_curves_rcnf.png'}; done in {time.perf_counter() - start:.0f} s")
     return results

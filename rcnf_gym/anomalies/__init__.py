@@ -7,8 +7,10 @@ entry-point group, ``"module:Class"`` paths).
 
 from rcnf_gym.anomalies.base import Anomaly, NoAnomaly
 from rcnf_gym.anomalies.fixture_change import FixtureChange
+from rcnf_gym.anomalies.freeze import Freeze
 from rcnf_gym.anomalies.gripper_open import GripperOpen
 from rcnf_gym.anomalies.misplace import Misplace
+from rcnf_gym.anomalies.push import Push
 from rcnf_gym.anomalies.registry import (
     ANOMALIES,
     BUILT_IN,
@@ -23,7 +25,7 @@ from rcnf_gym.anomalies.relocate import Relocate
 from rcnf_gym.anomalies.slippage import Slippage
 from rcnf_gym.anomalies.spatial_misalignment import COMPARTMENTS, SpatialMisalignment
 
-for _cls in (GripperOpen, Slippage, SpatialMisalignment, Misplace, Relocate, FixtureChange):
+for _cls in (GripperOpen, Slippage, SpatialMisalignment, Misplace, Freeze, Push, Relocate, FixtureChange):
     register(_cls)
     BUILT_IN.add(_cls.name)
 
@@ -32,9 +34,11 @@ __all__ = [
     "COMPARTMENTS",
     "Anomaly",
     "FixtureChange",
+    "Freeze",
     "GripperOpen",
     "Misplace",
     "NoAnomaly",
+    "Push",
     "Relocate",
     "Slippage",
     "SpatialMisalignment",

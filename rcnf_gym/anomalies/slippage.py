@@ -18,7 +18,8 @@ class Slippage(HoldTriggered):
     take their (zero) friction and their contact dimension, set to 1 (frictionless), for their
     contacts. The finger geoms come from the env's adapter, so this works on every robot family.
 
-    Outcome check: the held object falls at least 5 cm within 20 steps of ``t_anomaly``.
+    Outcome check: within 20 steps of ``t_anomaly`` the held object falls at least 5 cm, or all the
+    way back to within 1 cm of where it rested (an object lifted less than 5 cm when it slipped).
 
     Args:
         delay: steps between the trigger (held and lifted ``lift`` metres) and ``t_anomaly``.
@@ -35,8 +36,8 @@ class Slippage(HoldTriggered):
 
     name = "slippage"
     default_delay = (0, 20)
-    check = "the held object falls at least 5 cm within 20 steps of t_anomaly"
-    min_drop, within = 0.05, 20
+    check = "within 20 steps of t_anomaly the held object falls 5 cm, or back to within 1 cm of its rest"
+    min_drop, within, rest_margin = 0.05, 20, 0.01
 
     def __init__(
         self, delay: tuple[int, int] | None = None, lift: float = 0.03, duration: int | None = None
@@ -94,7 +95,10 @@ class Slippage(HoldTriggered):
         if self.trace.start_z is None:
             return {"verified": None}
         drop = self.trace.drop_within(self.within)
-        return {"verified": bool(drop >= self.min_drop), "drop_m": round(drop, 4)}
+        lowest = self.trace.start_z - drop
+        above_rest = lowest - self.tracker.rest_z.get(self.target, lowest)
+        verified = drop >= self.min_drop or above_rest < self.rest_margin
+        return {"verified": bool(verified), "drop_m": round(drop, 4), "above_rest_m": round(above_rest, 4)}
 
     def undo(self, env) -> None:
         self._restore()

@@ -45,11 +45,12 @@ def task_anomalies(task: int, suite: str = "paper") -> list[tuple[str, tuple]]:
     if task_by_index(task).family == "fetch":
         variants.append(("misplace", ()))
     if suite == "extended":
-        variants += [(a, ()) for a in EXTENDED_ANOMALIES if _applies(a, task)]
+        variants += [(a, ()) for a in EXTENDED_ANOMALIES if anomaly_applies(a, task)]
     return variants
 
 
-def _applies(anomaly: str, task: int) -> bool:
+def anomaly_applies(anomaly: str, task: int) -> bool:
+    """Whether the anomaly of a name or ``"module:Class"`` path can happen on a task index."""
     from rcnf_gym.anomalies import anomaly_class
 
     return anomaly_class(anomaly).applies_to(task_by_index(task))

@@ -25,12 +25,18 @@ FETCH_ANOMALY_IDS = {
     "FetchAnomaly-GripperOpen-v0": "gripper_open",
     "FetchAnomaly-Slippage-v0": "slippage",
     "FetchAnomaly-Misplace-v0": "misplace",
+    "FetchAnomaly-Freeze-v0": "freeze",
+    "FetchAnomaly-Push-v0": "push",
     "FetchAnomaly-Relocate-v0": "relocate",
 }
+FETCH_EPISODE_STEPS = {"FetchAnomaly-Freeze-v0": FETCH_MAX_EPISODE_STEPS + 60}
+"""ids whose episodes need longer than Fetch's 100 steps (a freeze stalls the arm for up to 60)"""
 ANOMALY_IDS = {
     "LiberoAnomaly-GripperOpen-v0": "gripper_open",
     "LiberoAnomaly-Slippage-v0": "slippage",
     "LiberoAnomaly-SpatialMisalignment-v0": "spatial_misalignment",
+    "LiberoAnomaly-Freeze-v0": "freeze",
+    "LiberoAnomaly-Push-v0": "push",
     "LiberoAnomaly-Relocate-v0": "relocate",
     "LiberoAnomaly-FixtureChange-v0": "fixture_change",
 }
@@ -73,6 +79,6 @@ def register_envs() -> None:
             gym.register(
                 id=env_id,
                 entry_point=entry_point,
-                max_episode_steps=FETCH_MAX_EPISODE_STEPS,
+                max_episode_steps=FETCH_EPISODE_STEPS.get(env_id, FETCH_MAX_EPISODE_STEPS),
                 kwargs={"horizon": None, **kwargs},
             )
