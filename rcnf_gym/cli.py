@@ -79,11 +79,21 @@ def _check_wrong_task_tasks(tasks: str) -> None:
         raise SystemExit(f"--wrong-task runs on the book task (5) only; got --tasks {tasks!r}")
 
 
+def _benchmark_jobs(args: argparse.Namespace) -> list:
+    """The ``build-benchmark`` jobs of ``--tasks --episodes --split --suite --anomalies``."""
+    from rcnf_gym.data.benchmark import benchmark_jobs
+    from rcnf_gym.data.collect import parse_tasks
+
+    return benchmark_jobs(
+        parse_tasks(args.tasks), args.episodes, split=args.split, suite=args.suite, anomalies=args.anomalies
+    )
+
+
 def _build_benchmark(args: argparse.Namespace) -> int:
     """Roll the experts under each anomaly on held-out init states: the LIBERO-Anomaly-10 file
     (--split val: the same anomalies on the validation init states, for tuning)."""
-    from rcnf_gym.data.benchmark import LIBERO_ANOMALY_10, benchmark_jobs
-    from rcnf_gym.data.collect import collect, parse_tasks
+    from rcnf_gym.data.benchmark import LIBERO_ANOMALY_10
+    from rcnf_gym.data.collect import collect
 
     if args.wrong_task:
         from rcnf_gym.data.wrong_task import WRONG_TASK_BENCHMARK, wrong_task_jobs
@@ -93,13 +103,7 @@ def _build_benchmark(args: argparse.Namespace) -> int:
         args.out = args.out or "data/libero_wrong_task.h5"
         suite = "paper"
     else:
-        jobs = benchmark_jobs(
-            parse_tasks(args.tasks),
-            args.episodes,
-            split=args.split,
-            suite=args.suite,
-            anomalies=args.anomalies,
-        )
+        jobs = _benchmark_jobs(args)
         kind = LIBERO_ANOMALY_10
         suite = ",".join(args.anomalies) if args.anomalies else args.suite
         default = "data/libero_anomaly10.h5" if suite == "paper" else f"data/libero_anomaly10_{args.suite}.h5"
@@ -174,15 +178,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                 _check_wrong_task_tasks(args.tasks)
                 jobs = wrong_task_jobs(args.episodes, split=args.split)
             elif args.suite != "paper" or args.anomalies:
-                from rcnf_gym.data.benchmark import benchmark_jobs
-
-                jobs = benchmark_jobs(
-                    parse_tasks(args.tasks),
-                    args.episodes,
-                    split=args.split,
-                    suite=args.suite,
-                    anomalies=args.anomalies,
-                )
+                jobs = _benchmark_jobs(args)
             evaluate_live(
                 args.detectors,
                 args.out,

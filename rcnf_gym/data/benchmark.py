@@ -92,7 +92,8 @@ def benchmark_jobs(
     """``episodes`` rollouts per (task, anomaly [, compartment]) and as many normal ones per task.
 
     ``suite``: which anomalies (:func:`task_anomalies`); the extended suite's own jobs have seeds of
-    their own, so its file holds the paper suite's episodes and more. ``anomalies``: instead, these
+    their own, so its file holds the paper suite's episodes and more. Its families add no normal
+    episodes: each task's normal episodes of the paper suite are their negatives too. ``anomalies``: instead, these
     (names or ``"module:Class"`` paths), each on the tasks where it applies; one that applies to
     none of ``tasks`` is a ``ValueError`` naming the tasks it applies to.
 
@@ -125,7 +126,8 @@ def benchmark_jobs(
             groups = [paper, task_anomalies(task, suite)[len(paper) :]]
         for offset, variants in zip((0, EXTENDED_SEED_OFFSET), groups, strict=False):
             counter = offset
-            for anomaly, kwargs in variants + [("", ())] * len(variants):
+            normals = len(variants) if offset == 0 else 0  # the paper suite's normals serve both
+            for anomaly, kwargs in variants + [("", ())] * normals:
                 for _ in range(episodes):
                     seed = seed_base + task * 10_000 + counter
                     jobs.append(EpisodeJob(task, pool[counter % len(pool)], seed, anomaly, kwargs))

@@ -70,7 +70,7 @@ def write_episode(group, episode: Mapping[str, Any]) -> None:
     if "object_names" in episode:
         group["object_poses"].attrs["names"] = json.dumps(list(episode["object_names"]))
     for key, value in episode.get("attrs", {}).items():
-        group.attrs[key] = json.dumps(value, default=_json_default) if key in JSON_ATTRS else value
+        group.attrs[key] = json.dumps(value, default=json_default) if key in JSON_ATTRS else value
     group.attrs["length"] = length
 
 
@@ -89,8 +89,8 @@ def read_episode(group, keys: Iterable[str] | None = None) -> dict[str, Any]:
     return out
 
 
-def _json_default(value: Any) -> Any:
-    """numpy scalars and arrays in attributes (an anomaly's measured outcome) as plain JSON."""
+def json_default(value: Any) -> Any:
+    """``json.dumps(default=...)`` for numpy scalars and arrays (an anomaly's measured outcome)."""
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):

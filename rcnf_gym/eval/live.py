@@ -39,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 
 from rcnf_gym.data.collect import IDLE_STEPS, MAX_STEPS, EpisodeJob
+from rcnf_gym.data.episodes import json_default
 from rcnf_gym.data.wrong_task import (
     WRONG_TASK,
     WRONG_TASK_BENCHMARK,
@@ -546,13 +547,5 @@ def evaluate_live(
     ablations = [name for name, d in detectors.items() if is_rcnf(d)]
     results = write_evaluation(scored, warmups, out_dir, ablations, split=split, benchmark=benchmark)
     path = Path(out_dir) / "live_episodes.json"
-    path.write_text(json.dumps([e.summary() for e in records], indent=1, default=_json_default))
+    path.write_text(json.dumps([e.summary() for e in records], indent=1, default=json_default))
     return results
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"cannot write {type(value).__name__} to JSON")

@@ -116,7 +116,7 @@ def test_cli_evaluate_backend_flags(monkeypatch, tmp_path, capsys):
 
     seen = {}
 
-    def fake(benchmark, detectors, out_dir, backend=None, chunk_size=None):
+    def fake(benchmark, detectors, out_dir, backend=None, chunk_size=None, unverified=False):
         seen.update(backend=backend, chunk_size=chunk_size)
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         (Path(out_dir) / "results.md").write_text("table\n")
