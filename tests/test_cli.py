@@ -22,3 +22,20 @@ def test_unknown_task_and_the_traceback_switch(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("RCNF_GYM_TRACEBACK", "1")
     with pytest.raises((KeyError, ValueError)):
         run(argv)
+
+
+def test_build_benchmark_names_an_anomaly_that_cannot_run(tmp_path, capsys):
+    out = str(tmp_path / "b.h5")
+    cases = {
+        "fixture_change": "applies to none of the tasks [5]; it applies to task indices [2, 3, 8, 9]",
+        "earthquake": "unknown anomaly 'earthquake'; expected a registered name (one of [",
+        "no_such_module:Thing": "cannot import module 'no_such_module'",
+        "rcnf_gym.anomalies.scene:SceneProbe": "not a subclass",
+        "rcnf_gym.anomalies.base:NoAnomaly": "the anomaly of a normal episode",
+    }
+    for name, message in cases.items():
+        argv = ["build-benchmark", "--tasks", "5", "--anomalies", name, "--episodes", "1", "--out", out]
+        assert run(argv) == 2, name
+        err = capsys.readouterr().err
+        assert err.startswith("rcnf-gym: error: ") and message in err, (name, err)
+    assert not (tmp_path / "b.h5").exists()

@@ -165,6 +165,8 @@ def _import_path(spec: str) -> type[Anomaly]:
         obj = getattr(obj, part)
     if not (isinstance(obj, type) and issubclass(obj, Anomaly)):
         raise ValueError(f"anomaly {spec!r} is {obj!r}, not a subclass of rcnf_gym.anomalies.Anomaly")
+    if obj is NoAnomaly:
+        raise ValueError(f"anomaly {spec!r} is the anomaly of a normal episode; pass None or '' for that")
     return obj
 
 
