@@ -126,10 +126,11 @@ def benchmark_table(rows: Sequence[dict[str, Any]], by_task: bool = False) -> st
 def file_report(path: str | Path, by_task: bool = False) -> str:
     """The markdown report ``rcnf-gym stats`` prints for one file."""
     attrs = file_attrs(path)
+    successes = success_rows(path)
     out = [
         f"# {Path(path).name}\n",
         "## Expert success (normal episodes)\n",
-        success_table(success_rows(path)),
+        success_table(successes) if successes else "No normal episodes in this file.\n",
     ]
     rows = benchmark_rows(path)
     anomalous = any(r["anomaly"] != "normal" for r in rows) or VERIFICATION_ATTR in attrs
