@@ -1,37 +1,49 @@
-"""Task success with and without recovery, where recovery can help: the object knocked out of the hand.
+"""Task success with and without recovery, where recovery can help: the object knocked out of the hand,
+pushed out of it, a stalled controller, an object moved before the grasp, a fixture that moves back.
 
     python benchmarks/recovery.py [--detector runs/demo/rcnf] [--threshold calibrated -1.5] [--episodes 10]
     python benchmarks/recovery.py --tasks fetch --detector runs/fetch/rcnf --horizon 200
+    python benchmarks/recovery.py --scenario push:0,5,6 freeze:0,5,6 relocate:0,5,6 fixture_change:2,3,9 \\
+        --episodes 5 --train-baseline mahalanobis
 
 Any task of either family (``--tasks``: indices, names or ``fetch``; the default is the book task).
 
-The scenario (``knock``): a transient :class:`~rcnf_gym.anomalies.Slippage`: as soon as
-the expert has lifted the object 3 cm (plus a delay of 0-4 steps) the finger friction drops to zero
-for ``--duration`` steps; the object slips out and falls back onto the table (the book: 3-6 cm, and
-it stays upright);
-then the friction is back, so a re-grasp holds. Each held-out episode (LIBERO ``test`` init states
-40-49, seeds from a block of the benchmark range) is rolled out under
+``--scenario`` (default ``knock``) takes one or more scenarios, each ``name`` (on ``--tasks``) or
+``name:tasks``; a task its family does not apply to is skipped with a note (the table is in
+``benchmarks/recovery_scenarios.py``):
 
-- ``monitor only``: the monitor raises its alarm, nobody acts on it; the expert carries on blindly
-  (as an imitation policy does) and closes its hand on air;
-- ``+ state rollback``: :class:`~rcnf_gym.wrappers.StateRollbackWrapper` homes the arm (gripper
-  open) until the score is normal, then hands back; the expert re-plans from the scene as it is
-  (``expert.restart(obs, info)``) and the policy is paused while the arm homes;
-- ``+ replan (ends the episode)``: :class:`~rcnf_gym.wrappers.ReplanWrapper`'s default, which asks a
-  planner or a human to take over: never a success by itself, it says how often and how early;
+- ``knock``: a transient :class:`~rcnf_gym.anomalies.Slippage`: as soon as the expert has lifted the
+  object 3 cm (plus a delay of 0-4 steps) the finger friction drops to zero for ``--duration`` steps;
+  the object slips out and falls back onto the table (the book: 3-6 cm, and it stays upright); then
+  the friction is back, so a re-grasp holds;
+- ``push`` and ``freeze`` (their families' defaults), handled by rollback like the knock;
+- ``relocate`` and ``fixture_change`` (their families' defaults), handled by an expert replan.
 
-and the same three on ``normal`` episodes (no anomaly), where false alarms must not cost success.
+Each held-out episode (LIBERO ``test`` init states 40-49, seeds from a block of the benchmark range)
+is rolled out under ``monitor only`` (nobody acts on the alarm; the expert carries on blindly, as an
+imitation policy does) and the scenario's handler: ``+ state rollback`` (knock, push, freeze:
+StateRollbackWrapper homes the arm, gripper open, then ``expert.restart(obs, info)``), ``+ expert
+replan`` (relocate, fixture_change: ReplanWrapper's callback returns ``"continue"`` and the loop calls
+``expert.restart(obs, info)`` once per alarm, ``--replan-cooldown`` steps apart, ``--max-replans`` at
+most) or ``+ replan (ends the episode)`` (knock: ReplanWrapper's default, never a success by itself;
+it says how often and how early);
+and the same handlers on ``normal`` episodes (no anomaly), where false alarms must not cost success.
 Success is the env's own predicate (LIBERO's, Fetch's) at the end of the episode (the expert done
 and 10 idle steps, or ``--horizon`` steps: by default the task's own episode length, 520 on LIBERO
-and 100 on Fetch, where a re-grasp needs more). Extra steps are counted against the normal, monitor-only episode of the same
-init state and seed. The monitor-only outcome does not depend on the threshold, so it is rolled
-once and its alarms are counted at every threshold.
+and 100 on Fetch, where a re-grasp needs more). Extra steps are counted against the normal,
+monitor-only episode of the same init state and seed. The monitor-only outcome does not depend on
+the threshold, so it is rolled once and its alarms are counted at every threshold.
 
-``--detector`` takes any Detector checkpoint (a run directory or a ``.pt`` file). Without it the
-detector of ``rcnf-gym demo`` (``runs/demo/rcnf``) is used if it exists; otherwise a small RC-NF
-is trained into ``--workdir`` (``/tmp`` by default) from 16 book demonstrations, 8 epochs, exactly
-as the demo does (about 15 minutes on 2 cores on top of the benchmark's own ~10). The output says
-which. Writes ``benchmarks/results/recovery.{json,md}`` (``recovery_fetch.*`` for ``--tasks fetch``).
+``--detector`` takes any Detector checkpoint (a run directory or a ``.pt`` file). Without it,
+``--train-baseline mahalanobis`` (or ``knn``) collects 16 expert demonstrations per task (8 train,
+2 val, 3 + 3 calibration init states) into ``--workdir`` and fits and calibrates that baseline per
+task there (seconds; the demonstrations take about 5 s each on one core). Otherwise the detector of
+``rcnf-gym demo`` (``runs/demo/rcnf``, the book task only) is used if it exists, or a small RC-NF is
+trained into ``--workdir`` (``/tmp`` by default) from 16 book demonstrations, 8 epochs, exactly as
+the demo does (about 15 minutes on 2 cores). The output says which. Writes
+``benchmarks/results/recovery.{json,md}`` for the default knock on the book
+(``recovery_fetch.*`` for ``--tasks fetch``, ``recovery_tasks_<tasks>.*`` for other tasks; other
+scenarios ``recovery_<scenario>.*``, several ``recovery_families.*``; ``--stem`` names it).
 """
 
 from __future__ import annotations
@@ -44,31 +56,49 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from recovery_scenarios import (  # benchmarks/recovery_scenarios.py, beside this script
+    HANDLERS,
+    MONITOR,
+    NORMAL,
+    SCENARIOS,
+    Scenario,
+    conditions_of,
+    parse_scenarios,
+    task_plan,
+    wrap,
+)
 
 OUT = Path(__file__).parent / "results"
 DEMO_DETECTOR = Path(__file__).resolve().parent.parent / "runs" / "demo" / "rcnf" / "model.pt"
-HANDLERS = ("monitor only", "+ state rollback", "+ replan (ends the episode)")
-SCENARIOS = ("knock", "normal")
 IDLE_STEPS = 10  # as in collection: steps after the expert is done, before success is read
 SEED_BLOCK = 9_000  # benchmark seeds of this benchmark: SEED_BASE["benchmark"] + task * 10_000 + 9_000 + k
+BASELINE_DEMOS = {"train": 8, "val": 2, "calib1": 3, "calib2": 3}  # per task, as `rcnf-gym demo` does
 
 
-def find_detector(path: str | None, workdir: Path, epochs: int) -> tuple[Path, str]:
+# ----------------------------------------------------------------------------- the detector
+def find_detector(args: argparse.Namespace, tasks: list[int]) -> tuple[Path, str]:
     """The checkpoint to use and a sentence saying where it came from (trained here if need be)."""
     from rcnf_gym.eval.evaluate import checkpoint_path
 
-    if path is not None:
-        ckpt = checkpoint_path(path)
+    if args.detector is not None:
+        ckpt = checkpoint_path(args.detector)
         if not ckpt.is_file():
             raise FileNotFoundError(
-                f"--detector {path!r}: no checkpoint at {ckpt}; expected a .pt file or run dir"
+                f"--detector {args.detector!r}: no checkpoint at {ckpt}; expected a .pt file or run dir"
             )
         return ckpt, f"{ckpt} (given with --detector)"
+    if args.train_baseline is not None:
+        return train_baseline(args.train_baseline, tasks, args.workdir)
     if DEMO_DETECTOR.is_file():
         return (
             DEMO_DETECTOR,
             "runs/demo/rcnf/model.pt (made by `rcnf-gym demo`: 16 book demonstrations, 8 epochs)",
         )
+    return train_demo_rcnf(args.workdir, args.train_epochs)
+
+
+def train_demo_rcnf(workdir: Path, epochs: int) -> tuple[Path, str]:
+    """A small RC-NF on 16 book demonstrations, as ``rcnf-gym demo`` makes it."""
     from rcnf_gym.cli import main as cli
     from rcnf_gym.data.collect import collect
     from rcnf_gym.demo import demo_jobs
@@ -78,19 +108,31 @@ def find_detector(path: str | None, workdir: Path, epochs: int) -> tuple[Path, s
     if not ckpt.is_file():
         print(f"no detector given and none at {DEMO_DETECTOR}: training a small RC-NF into {workdir}")
         collect(demo_jobs(), workdir / "demos.h5", workers=1)
-        cli(
-            [
-                "train",
-                "--data",
-                str(workdir / "demos.h5"),
-                "--out",
-                str(workdir / "rcnf"),
-                "--epochs",
-                str(epochs),
-                "--resume",
-            ]
-        )
+        data, out = str(workdir / "demos.h5"), str(workdir / "rcnf")
+        cli(["train", "--data", data, "--out", out, "--epochs", str(epochs), "--resume"])
     return ckpt, f"{ckpt} (trained by this benchmark: 16 book demonstrations, {epochs} epochs)"
+
+
+def train_baseline(kind: str, tasks: list[int], workdir: Path) -> tuple[Path, str]:
+    """A ``kind`` baseline fitted and calibrated per task on a few expert demonstrations of ``tasks``."""
+    from rcnf_gym.cli import main as cli
+    from rcnf_gym.data.collect import collect, demo_jobs
+
+    tag = "-".join(str(t) for t in tasks)
+    run, demos = workdir / f"{kind}_tasks_{tag}", workdir / f"demos_tasks_{tag}.h5"
+    ckpt = run / "model.pt"
+    if not ckpt.is_file():
+        print(f"no detector given: fitting {kind} on demonstrations of tasks {tasks} into {run}")
+        jobs = [j for split, n in BASELINE_DEMOS.items() for j in demo_jobs(tasks, n, splits=(split,))]
+        workdir.mkdir(parents=True, exist_ok=True)
+        collect(jobs, demos, workers=1)
+        cli(["train-baseline", "--kind", kind, "--data", str(demos), "--out", str(run)])
+    per_split = ", ".join(f"{n} {split}" for split, n in BASELINE_DEMOS.items())
+    return ckpt, (
+        f"{ckpt} ({kind}, fitted by this benchmark with `rcnf-gym train-baseline --kind {kind}` on "
+        f"{sum(BASELINE_DEMOS.values())} expert demonstrations per task of tasks {tasks} ({per_split} "
+        f"init states, {demos}), calibrated per task at alpha 0.05 on calib1/calib2)"
+    )
 
 
 def parse_threshold(value: str) -> float | None:
@@ -103,12 +145,16 @@ def parse_threshold(value: str) -> float | None:
         raise argparse.ArgumentTypeError(f"threshold {value!r}; expected 'calibrated' or a number") from None
 
 
-def run_episode(env, expert, task: int, init: int, seed: int, horizon: int) -> dict[str, Any]:
-    """Roll the expert; on a handback it re-plans, while the arm homes it is paused."""
+# ----------------------------------------------------------------------------- rolling out
+def run_episode(env, expert, task: int, init: int, seed: int, horizon: int, replanner=None) -> dict[str, Any]:
+    """Roll the expert; on a handback or a replan request it re-plans, while the arm homes it is paused."""
     obs, info = env.reset(seed=seed, options={"init_state_id": init})
     expert.reset(seed)
-    alarms, scores, homing, handbacks, idle = [], [], 0, 0, 0
+    if replanner is not None:
+        replanner.reset()
+    alarms, scores, homing, handbacks, restarts, idle = [], [], 0, 0, 0, 0
     replan = False
+    start = time.perf_counter()
     for _ in range(horizon):
         if info.get("recovery_active", False):
             # overridden by the homing; the policy waits
@@ -121,7 +167,9 @@ def run_episode(env, expert, task: int, init: int, seed: int, horizon: int) -> d
         homing += int(info.get("recovery_active", False))
         if info.get("recovery_handback", False):
             handbacks += 1
-            expert.restart(obs, info)
+            restart(expert, obs, info)
+        if replanner is not None and replanner.take():
+            restarts += restart(expert, obs, info)
         if info.get("replan_requested", False):
             replan = True
         if terminated or truncated:
@@ -142,12 +190,66 @@ def run_episode(env, expert, task: int, init: int, seed: int, horizon: int) -> d
         "alarms": alarms,
         "recoveries": int(info.get("recoveries", 0)),
         "handbacks": handbacks,
+        "expert_replans": restarts,
         "homing_steps": homing,
         "timeouts": int(getattr(env, "timeouts", 0)),
         "replan_requested": replan,
+        "seconds": time.perf_counter() - start,
     }
 
 
+def restart(expert, obs: dict, info: dict) -> bool:
+    """``expert.restart(obs, info)``, unless the task is already done (nothing to re-plan: the
+    expert holds still; the basket expert's plan has no stages for a filled basket and fails)."""
+    if info.get("is_success", False):
+        return False
+    expert.restart(obs, info)
+    return True
+
+
+def roll_all(plan: dict[int, list[Scenario]], detector, thresholds: list, args, done=None) -> list[dict]:
+    """Every condition of every task, ``--episodes`` held-out episodes each, one env per task;
+    ``done(episodes)`` after each task (the report so far is written there)."""
+    from tqdm import tqdm
+
+    from rcnf_gym.data.collect import SEED_BASE, SPLITS, make_task_env
+    from rcnf_gym.envs.tasks import task_by_index
+    from rcnf_gym.experts import make_expert
+
+    test = SPLITS["test"]
+    todo = {task: conditions_of(scenarios, thresholds) for task, scenarios in plan.items()}
+    bar = tqdm(total=args.episodes * sum(len(c) for c in todo.values()), unit="ep", desc="recovery")
+    episodes: list[dict] = []
+    for task, conditions in todo.items():
+        horizon = args.horizon or task_by_index(task).max_steps
+        base = make_task_env(task, horizon=None, terminate_on_success=False)
+        expert = make_expert(task)
+        for scenario, handler, threshold in conditions:
+            env, replanner = wrap(base, detector, scenario, handler, threshold, args)
+            wins = 0
+            for k in range(args.episodes):
+                seed = SEED_BASE["benchmark"] + task * 10_000 + SEED_BLOCK + k
+                row = run_episode(env, expert, task, test[k % len(test)], seed, horizon, replanner)
+                row.update(scenario=scenario.name, handler=handler, threshold_setting=threshold)
+                row["verified"] = verdict(env) if scenario.anomaly else None
+                episodes.append(row)
+                wins += row["success"]
+                bar.update(1)
+                label = f"{task} {scenario.name} {handler.split(' (')[0]}"
+                bar.set_postfix(condition=label, success=f"{wins}/{k + 1}")
+        base.close()
+        if done is not None:
+            done(episodes)
+    bar.close()
+    return episodes
+
+
+def verdict(env) -> bool | None:
+    """The episode's anomaly outcome check (``Anomaly.outcome``): did it physically happen?"""
+    return env.get_wrapper_attr("anomaly_outcome")().get("verified")
+
+
+# ----------------------------------------------------------------------------- summaries
 def alarm_stats(episode: dict, threshold: float, window: int) -> dict[str, Any]:
     """Alarm onsets before ``t_anomaly`` and the first alarm from it on, at ``threshold``.
 
@@ -172,28 +274,165 @@ def summarise(rows: list[dict], normals: dict[tuple, int]) -> dict[str, Any]:
     n = len(rows)
     extra = [r["length"] - normals[(r["task"], r["init_state_id"], r["seed"])] for r in rows]
     delays = [r["delay"] for r in rows if r.get("delay") is not None]
+
+    def mean(key: str) -> float:
+        return float(np.mean([r[key] for r in rows]))
+
     return {
         "episodes": n,
         "successes": sum(r["success"] for r in rows),
         "success_rate": sum(r["success"] for r in rows) / max(n, 1),
-        "knocked": sum(r["t_anomaly"] >= 0 for r in rows),
+        "injected": sum(r["t_anomaly"] >= 0 for r in rows),
+        "verified": sum(r["verified"] is True for r in rows),
         "detected": sum(bool(r.get("detected")) for r in rows),
         "mean_delay_steps": float(np.mean(delays)) if delays else None,
-        "false_alarms_per_episode": float(np.mean([r["false_alarms"] for r in rows])),
-        "recoveries_per_episode": float(np.mean([r["recoveries"] for r in rows])),
-        "homing_timeouts_per_episode": float(np.mean([r["timeouts"] for r in rows])),
-        "homing_steps_per_episode": float(np.mean([r["homing_steps"] for r in rows])),
+        "false_alarms_per_episode": mean("false_alarms"),
+        "recoveries_per_episode": mean("recoveries"),
+        "homing_timeouts_per_episode": mean("timeouts"),
+        "homing_steps_per_episode": mean("homing_steps"),
+        "expert_replans_per_episode": mean("expert_replans"),
         "replans_requested": sum(r["replan_requested"] for r in rows),
         "mean_extra_steps": float(np.mean(extra)),
-        "mean_length": float(np.mean([r["length"] for r in rows])),
+        "mean_length": mean("length"),
+        "seconds": float(sum(r["seconds"] for r in rows)),
     }
 
 
-def main() -> None:
+def results_of(episodes: list[dict], scenarios: list[str], thresholds: list, window: int) -> list[dict]:
+    """One summary per threshold, scenario, task (and all its tasks pooled, if several) and handler."""
+    normals = {
+        (e["task"], e["init_state_id"], e["seed"]): e["length"]
+        for e in episodes
+        if e["scenario"] == NORMAL.name and e["handler"] == MONITOR
+    }
+    calibrated = {e["task"]: e["threshold"] for e in episodes if e["threshold_setting"] is None}
+    results = []
+    for threshold in thresholds:
+        for scenario in [*scenarios, NORMAL.name]:
+            tasks = list(dict.fromkeys(e["task"] for e in episodes if e["scenario"] == scenario))
+            for task in tasks + (["all"] if len(tasks) > 1 else []):
+                for handler in HANDLERS:
+                    setting = None if handler == MONITOR else threshold  # monitor only: rolled once
+                    rows = []
+                    for e in episodes:
+                        key = (e["scenario"], e["handler"], e["threshold_setting"])
+                        if key == (scenario, handler, setting) and task in ("all", e["task"]):
+                            level = calibrated[e["task"]] if threshold is None else threshold
+                            rows.append({**e, **alarm_stats(e, level, window)})
+                    if rows:
+                        results.append(
+                            {
+                                "scenario": scenario,
+                                "task": task,
+                                "handler": handler,
+                                "threshold": "calibrated" if threshold is None else threshold,
+                                **summarise(rows, normals),
+                            }
+                        )
+    return results
+
+
+def result_stem(tasks: list[int], scenarios: list[str]) -> str:
+    """``recovery`` for the knock on the book task, ``recovery_fetch`` on Fetch, else the task indices;
+    ``recovery_<scenario>`` for one other scenario, ``recovery_families`` for several."""
+    from rcnf_gym.envs.tasks import BOOK_TASK_INDEX, FETCH_TASK_INDEX
+
+    if scenarios != ["knock"]:
+        return f"recovery_{scenarios[0]}" if len(scenarios) == 1 else "recovery_families"
+    if tasks == [BOOK_TASK_INDEX]:
+        return "recovery"
+    if tasks == [FETCH_TASK_INDEX]:
+        return "recovery_fetch"
+    return "recovery_tasks_" + "-".join(str(t) for t in tasks)
+
+
+def markdown(report: dict) -> str:
+    def th(value, task, scenario) -> str:
+        if value != "calibrated":
+            return f"{value:g}"
+        levels = {int(t): v for t, v in report["calibrated_thresholds"].items()}  # (JSON: str keys)
+        of = report["scenarios"].get(scenario, {}).get("tasks", report["tasks_done"])
+        tasks = [t for t in of if t in levels] if task == "all" else [int(task)]
+        return "calibrated (" + ", ".join(f"{levels[t]:.3f}" for t in tasks) + ")"
+
+    res = report["results"]
+    knock = report["knock"]
+    used = [h for h in HANDLERS if any(r["handler"] == h for r in res)]
+    scenarios = "; ".join(f"{name} = {report['scenarios'][name]['what']}" for name in report["scenarios"])
+    lines = [
+        f"**Recovery benchmark**: {report['episodes_per_task']} held-out episodes per task and condition "
+        f"(test init states 40-49), the env's own success at the end of the episode (horizon "
+        f"{' / '.join(str(h) for h in dict.fromkeys(report['horizon'].values()))}). Scenarios (tasks): "
+        + ", ".join(f"{n} ({report['scenarios'][n]['tasks']})" for n in report["scenarios"])
+        + f". {scenarios}"
+        + (
+            f" (knock: delay {knock['delay'][0]}-{knock['delay'][1]}, duration {knock['duration']})."
+            if "knock" in report["scenarios"]
+            else "."
+        ),
+        "",
+        f"Detector: {report['detector']}. Rollback: target {report['rollback']['target']}, cooldown "
+        f"{report['rollback']['cooldown']}, at most {report['rollback']['max_recoveries']} homings per episode; "
+        f"expert replan: cooldown {report['replan']['cooldown']}, at most {report['replan']['max_replans']} "
+        f"re-plans per episode; {report['seconds'] / 60:.1f} min.",
+        *[f"Skipped: {note}." for note in report["skipped"]],
+        *(
+            [f"Partial: tasks {report['tasks_done']} of {report['tasks']} so far."]
+            if report["tasks_done"] != report["tasks"]
+            else []
+        ),
+        "",
+        "| scenario | task | threshold | " + " | ".join(used) + " |",
+        "|---|---|---|" + "---|" * len(used),
+    ]
+    for r0 in (r for r in res if r["handler"] == MONITOR):
+        cells = []
+        for handler in used:
+            key = (r0["scenario"], r0["task"], r0["threshold"], handler)
+            r = next(
+                (x for x in res if (x["scenario"], x["task"], x["threshold"], x["handler"]) == key), None
+            )
+            if r is None and handler != MONITOR:  # monitor only is listed under every threshold
+                cells.append("-")
+                continue
+            r = r or r0
+            cells.append(f"{r['successes']}/{r['episodes']} ({100 * r['success_rate']:.0f}%)")
+        row = f"| {r0['scenario']} | {r0['task']} | {th(r0['threshold'], r0['task'], r0['scenario'])} | "
+        lines.append(row + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "| scenario | task | handler | success | detected / injected | verified | delay (steps) | "
+        "false alarms / ep | homings / ep | homing steps / ep | homing timeouts / ep | expert replans / ep | "
+        "replans requested | extra steps | length |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in res:
+        anomalous = r["scenario"] != NORMAL.name
+        detected = f"{r['detected']}/{r['injected']}" if anomalous else "-"
+        verified = f"{r['verified']}/{r['injected']}" if anomalous else "-"
+        delay = f"{r['mean_delay_steps']:.1f}" if r["mean_delay_steps"] is not None else "-"
+        lines.append(
+            f"| {r['scenario']} | {r['task']} | {r['handler']} | {r['successes']}/{r['episodes']} | {detected} | "
+            f"{verified} | {delay} | {r['false_alarms_per_episode']:.2f} | {r['recoveries_per_episode']:.2f} | "
+            f"{r['homing_steps_per_episode']:.1f} | {r['homing_timeouts_per_episode']:.2f} | "
+            f"{r['expert_replans_per_episode']:.2f} | {r['replans_requested']} | "
+            f"{r['mean_extra_steps']:+.1f} | {r['mean_length']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- main
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--detector", default=None, help="a Detector checkpoint (run dir or .pt)")
+    parser.add_argument(
+        "--train-baseline",
+        choices=("mahalanobis", "knn"),
+        default=None,
+        help="without --detector: fit this baseline on 16 demonstrations per task, in --workdir",
+    )
     parser.add_argument(
         "--threshold",
         nargs="+",
@@ -204,189 +443,100 @@ def main() -> None:
     parser.add_argument(
         "--tasks", nargs="+", default=["5"], help="task indices, names or 'fetch' (default: the book task 5)"
     )
+    parser.add_argument(
+        "--scenario",
+        nargs="+",
+        default=["knock"],
+        help=f"one or more of {list(SCENARIOS)}, each optionally ':tasks' (e.g. push:0,5,6); default knock",
+    )
     parser.add_argument("--episodes", type=int, default=10, help="per task, over the test init states 40-49")
-    parser.add_argument("--duration", type=int, default=10, help="steps of zero finger friction")
-    parser.add_argument("--delay", type=int, nargs=2, default=(0, 4), help="steps after the 3 cm lift")
+    parser.add_argument("--duration", type=int, default=10, help="knock: steps of zero finger friction")
+    parser.add_argument("--delay", type=int, nargs=2, default=(0, 4), help="knock: steps after the 3 cm lift")
     parser.add_argument(
         "--horizon", type=int, default=None, help="steps per episode (default: the task's own, 520 on LIBERO)"
     )
     parser.add_argument("--target", default="last_normal", choices=("last_normal", "home"))
     parser.add_argument("--cooldown", type=int, default=20, help="StateRollbackWrapper's cooldown")
     parser.add_argument("--max-recoveries", type=int, default=3)
+    parser.add_argument("--replan-cooldown", type=int, default=30, help="steps between expert replans")
+    parser.add_argument("--max-replans", type=int, default=3, help="expert replans per episode at most")
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/rcnf-gym-recovery"))
     parser.add_argument("--train-epochs", type=int, default=8)
     parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--stem", default=None, help="result file names (default: from scenarios and tasks)")
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes}; expected >= 1")
+    try:
+        from rcnf_gym.data.collect import parse_tasks
 
+        args.tasks = parse_tasks(",".join(args.tasks))
+        args.scenario_tasks = parse_scenarios(args.scenario, args.tasks)
+    except (ValueError, KeyError) as err:
+        parser.error(str(err))
+    return args
+
+
+def main() -> None:
+    args = parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
-    from tqdm import tqdm
 
-    from rcnf_gym.anomalies import Slippage
-    from rcnf_gym.data.collect import SEED_BASE, SPLITS, make_task_env, parse_tasks
     from rcnf_gym.detectors import load
     from rcnf_gym.envs.tasks import task_by_index
-    from rcnf_gym.experts import make_expert
-    from rcnf_gym.wrappers import AnomalyInjectionWrapper, RCNFMonitorWrapper
     from rcnf_gym.wrappers.monitor import detector_window
-    from rcnf_gym.wrappers.recovery import ReplanWrapper, StateRollbackWrapper
 
     torch.set_num_threads(1)
-    args.tasks = parse_tasks(",".join(args.tasks))
-    horizons = {task: args.horizon or task_by_index(task).max_steps for task in args.tasks}
-    ckpt, origin = find_detector(args.detector, args.workdir, args.train_epochs)
+    plan, skipped = task_plan(args.scenario_tasks)
+    for note in skipped:
+        print(f"skipped: {note}")
+    if not plan:
+        raise SystemExit("error: no scenario applies to any task asked for")
+    tasks = list(plan)
+    ckpt, origin = find_detector(args, tasks)
     detector = load(ckpt)
     print(f"detector: {origin}")
-    test = SPLITS["test"]
-    jobs = [
-        (task, test[k % len(test)], SEED_BASE["benchmark"] + task * 10_000 + SEED_BLOCK + k)
-        for task in args.tasks
-        for k in range(args.episodes)
-    ]
     thresholds = list(dict.fromkeys(args.threshold))
-    conditions = [(s, HANDLERS[0], None) for s in SCENARIOS]
-    conditions += [(s, h, th) for th in thresholds for s in SCENARIOS for h in HANDLERS[1:]]
-    episodes: list[dict] = []
-    bar = tqdm(total=len(jobs) * len(conditions), unit="ep", desc="recovery")
     start = time.perf_counter()
-    for task in args.tasks:
-        base = make_task_env(task, horizon=None, terminate_on_success=False)
-        expert = make_expert(task)
-        for scenario, handler, threshold in conditions:
-            env = base
-            if scenario == "knock":
-                env = AnomalyInjectionWrapper(env, Slippage(delay=tuple(args.delay), duration=args.duration))
-            env = RCNFMonitorWrapper(env, detector, threshold=threshold)
-            if handler == HANDLERS[1]:
-                env = StateRollbackWrapper(
-                    env, target=args.target, cooldown=args.cooldown, max_recoveries=args.max_recoveries
-                )
-            elif handler == HANDLERS[2]:
-                env = ReplanWrapper(env)
-            for job in (j for j in jobs if j[0] == task):
-                row = run_episode(env, expert, *job, horizon=horizons[task])
-                row.update(scenario=scenario, handler=handler, threshold_setting=threshold)
-                episodes.append(row)
-                bar.update(1)
-                same = [e for e in episodes if e["scenario"] == scenario and e["handler"] == handler]
-                same = [e for e in same if e["threshold_setting"] == threshold]
-                wins = sum(e["success"] for e in same)
-                bar.set_postfix(
-                    condition=f"{scenario} {handler.split(' (')[0]}", success=f"{wins}/{len(same)}"
-                )
-        base.close()
-    bar.close()
-    seconds = time.perf_counter() - start
-
-    normals = {
-        (e["task"], e["init_state_id"], e["seed"]): e["length"]
-        for e in episodes
-        if e["scenario"] == "normal" and e["handler"] == HANDLERS[0]
-    }
-    calibrated = {e["task"]: e["threshold"] for e in episodes if e["threshold_setting"] is None}
-    window = detector_window(detector)
-    results = []
-    for threshold in thresholds:
-        for scenario in SCENARIOS:
-            for handler in HANDLERS:
-                setting = None if handler == HANDLERS[0] else threshold  # monitor only: rolled once
-                rows = []
-                for e in episodes:
-                    if (e["scenario"], e["handler"], e["threshold_setting"]) == (scenario, handler, setting):
-                        level = calibrated[e["task"]] if threshold is None else threshold
-                        rows.append({**e, **alarm_stats(e, level, window)})
-                results.append(
-                    {
-                        "scenario": scenario,
-                        "handler": handler,
-                        "threshold": "calibrated" if threshold is None else threshold,
-                        **summarise(rows, normals),
-                    }
-                )
-    report = {
+    meta = {
         "detector": origin,
-        "calibrated_thresholds": calibrated,
-        "tasks": args.tasks,
+        "tasks": tasks,
+        "scenarios": {
+            name: {
+                "anomaly": SCENARIOS[name].anomaly,
+                "what": SCENARIOS[name].what,
+                "tasks": [t for t in ts if t in plan and SCENARIOS[name] in plan[t]],
+            }
+            for name, ts in args.scenario_tasks.items()
+        },
+        "skipped": skipped,
         "episodes_per_task": args.episodes,
         "knock": {"anomaly": "slippage", "delay": list(args.delay), "duration": args.duration},
-        "horizon": horizons,
+        "horizon": {task: args.horizon or task_by_index(task).max_steps for task in tasks},
         "rollback": {"target": args.target, "cooldown": args.cooldown, "max_recoveries": args.max_recoveries},
-        "seconds": seconds,
-        "results": results,
-        "episodes": [{k: v for k, v in e.items() if k not in ("scores", "alarms")} for e in episodes],
+        "replan": {"cooldown": args.replan_cooldown, "max_replans": args.max_replans},
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    stem = result_stem(args.tasks)
-    (args.out / f"{stem}.json").write_text(json.dumps(report, indent=2, default=float))
-    table = markdown(report)
-    (args.out / f"{stem}.md").write_text(table)
-    print(table)
+    stem = args.stem or result_stem(tasks, list(args.scenario_tasks))
 
+    def write(episodes: list[dict]) -> str:
+        done = list(dict.fromkeys(e["task"] for e in episodes))
+        report = {
+            **meta,
+            "tasks_done": done,
+            "seconds": time.perf_counter() - start,
+            "calibrated_thresholds": {
+                e["task"]: e["threshold"] for e in episodes if e["threshold_setting"] is None
+            },
+            "results": results_of(episodes, list(args.scenario_tasks), thresholds, detector_window(detector)),
+            "episodes": [{k: v for k, v in e.items() if k not in ("scores", "alarms")} for e in episodes],
+        }
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"{stem}.json").write_text(json.dumps(report, indent=2, default=float))
+        table = markdown(report)
+        (args.out / f"{stem}.md").write_text(table)
+        return table
 
-def result_stem(tasks: list[int]) -> str:
-    """``recovery`` for the default book task, ``recovery_fetch`` for Fetch, else the task indices."""
-    from rcnf_gym.envs.tasks import BOOK_TASK_INDEX, FETCH_TASK_INDEX
-
-    if tasks == [BOOK_TASK_INDEX]:
-        return "recovery"
-    if tasks == [FETCH_TASK_INDEX]:
-        return "recovery_fetch"
-    return "recovery_tasks_" + "-".join(str(t) for t in tasks)
-
-
-def markdown(report: dict) -> str:
-    def th(value) -> str:
-        if value == "calibrated":
-            return (
-                "calibrated (" + ", ".join(f"{v:.3f}" for v in report["calibrated_thresholds"].values()) + ")"
-            )
-        return f"{value:g}"
-
-    res = report["results"]
-    knock = report["knock"]
-    lines = [
-        f"**Recovery benchmark**: tasks {report['tasks']}, {report['episodes_per_task']} held-out episodes per task "
-        f"(test init states 40-49), the env's own success at the end of the episode (horizon {' / '.join(str(h) for h in dict.fromkeys(report['horizon'].values()))}). "
-        f"knock = Slippage(delay {knock['delay'][0]}-{knock['delay'][1]}, duration {knock['duration']}): the object "
-        f"slips out right after the lift starts and the finger friction is back {knock['duration']} steps later.",
-        "",
-        f"Detector: {report['detector']}. Rollback: target {report['rollback']['target']}, cooldown "
-        f"{report['rollback']['cooldown']}, at most {report['rollback']['max_recoveries']} homings per episode; "
-        f"{report['seconds'] / 60:.1f} min.",
-        "",
-        "| scenario | threshold | " + " | ".join(HANDLERS) + " |",
-        "|---|---|---|---|---|",
-    ]
-    for r0 in (r for r in res if r["handler"] == HANDLERS[0]):
-        cells = []
-        for handler in HANDLERS:
-            r = next(
-                x
-                for x in res
-                if x["scenario"] == r0["scenario"]
-                and x["threshold"] == r0["threshold"]
-                and x["handler"] == handler
-            )
-            cells.append(f"{r['successes']}/{r['episodes']} ({100 * r['success_rate']:.0f}%)")
-        lines.append(f"| {r0['scenario']} | {th(r0['threshold'])} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "| scenario | threshold | handler | success | detected / knocked | delay (steps) | false alarms / ep | "
-        "recoveries / ep | homing steps / ep | homing timeouts / ep | replans requested | extra steps | length |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in res:
-        detected = f"{r['detected']}/{r['knocked']}" if r["scenario"] == "knock" else "-"
-        delay = f"{r['mean_delay_steps']:.1f}" if r["mean_delay_steps"] is not None else "-"
-        lines.append(
-            f"| {r['scenario']} | {th(r['threshold'])} | {r['handler']} | {r['successes']}/{r['episodes']} | {detected} | "
-            f"{delay} | {r['false_alarms_per_episode']:.2f} | {r['recoveries_per_episode']:.2f} | "
-            f"{r['homing_steps_per_episode']:.1f} | {r['homing_timeouts_per_episode']:.2f} | "
-            f"{r['replans_requested']} | {r['mean_extra_steps']:+.1f} | {r['mean_length']:.0f} |"
-        )
-    return "\n".join(lines) + "\n"
+    print(write(roll_all(plan, detector, thresholds, args, done=write)))
 
 
 if __name__ == "__main__":
