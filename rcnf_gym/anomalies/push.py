@@ -89,7 +89,7 @@ class Push(HoldTriggered):
         lift: float = 0.03,
         force: tuple[float, float] = (10.0, 1500.0),
         start_weights: float = 20.0,
-        growth: float = 1.3,
+        growth: float = 1.45,
         down: float | None = None,
         spread: float = np.pi / 4,
         speed: float = 0.2,
