@@ -215,6 +215,8 @@ class BasketExpert(Expert):
         c, s = np.cos(turn), np.sin(turn)
         slot = np.array([[c, -s], [s, c]]) @ SLOT
         jitter = np.asarray(self.params["slot_jitter"])
+        if not names:  # both objects already in the basket (a restart after the second drop)
+            return {}
         if len(names) == 1:
             return {names[0]: slot + jitter[0]}
         a, b = (np.asarray(info["object_poses"][n][:2]) - basket[:2] for n in names)

@@ -56,3 +56,22 @@ def test_params_are_seeded():
 @pytest.mark.parametrize("task", TASKS, ids=[f"task{t}" for t in TASKS])
 def test_success_rate_over_all_init_states(task):
     assert_sweep_succeeds(task, MAX_EXPERT_STEPS)
+
+
+def test_restart_with_both_objects_in_the_basket_plans_nothing_more():
+    """A replan after the second drop only releases and rises: nothing is left to pick."""
+    expert = make_expert(0, seed=0)
+    first, second = expert.objects()
+    region = [0.0, 0.2, 0.9, 0.06, 0.06, 0.05]  # centre xyz, half extents
+    info = {
+        "regions": {"basket_1_contain_region": region},
+        "object_poses": {
+            "basket_1": [0.0, 0.2, 0.86, 0.7071, 0.0, 0.0, 0.7071],
+            first: [0.01, 0.21, 0.9, 1.0, 0.0, 0.0, 0.0],
+            second: [-0.01, 0.19, 0.9, 1.0, 0.0, 0.0, 0.0],
+        },
+    }
+    assert expert.plan({}, info) == []
+    info["object_poses"][second] = [0.3, -0.1, 0.9, 1.0, 0.0, 0.0, 0.0]  # out of the basket again
+    stages = expert.plan({}, info)
+    assert stages and {s.obj for s in stages if s.obj} == {second}
