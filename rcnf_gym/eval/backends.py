@@ -6,7 +6,8 @@ of benchmark episodes to score, a task's live rollout jobs), so the results are 
 backend; only the wall clock changes.
 
 - ``local`` with ``workers=1``: everything in this process, as without a backend.
-- ``local`` with ``workers=N``: a pool of N spawned processes (one torch thread each).
+- ``local`` with ``workers=N``: a pool of N spawned processes (one torch thread each), which exit
+  when this process dies (:func:`~rcnf_gym._workers.exit_with_parent`).
 - ``ray``: Ray tasks, ``ray.init(address=...)`` (``None``: Ray's default, the cluster ``ray start``
   started on this machine or else a new local instance; ``"auto"``: an existing cluster only;
   ``"host:6379"``, ``"ray://host:10001"``). ``workers`` caps the tasks in flight (default: the
@@ -158,12 +159,9 @@ class LocalBackend(Backend):
 
     def _executor(self):
         if self._pool is None:
-            from concurrent.futures import ProcessPoolExecutor
-            from multiprocessing import get_context
+            from rcnf_gym._workers import process_pool
 
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=get_context("spawn"), initializer=one_thread
-            )
+            self._pool = process_pool(self.workers, initializer=one_thread)  # they exit with this process
         return self._pool
 
     def close(self) -> None:
