@@ -4,6 +4,11 @@ docs_dir: docs
 site_dir: site
 use_directory_urls: false   # the built site opens from site/index.html without a server
 strict: true
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
 
 theme:
   name: material
