@@ -484,7 +484,7 @@ def main() -> None:
 
     from rcnf_gym.detectors import load
     from rcnf_gym.envs.tasks import task_by_index
-    from rcnf_gym.wrappers.monitor import detector_window
+    from rcnf_gym.monitoring import detector_window
 
     torch.set_num_threads(1)
     plan, skipped = task_plan(args.scenario_tasks)

@@ -72,6 +72,14 @@ class WrongFileKindError(UserError, ValueError):
         self.path, self.found, self.expected = path, found, expected
 
 
+class IncompatibleEnvError(UserError, ValueError):
+    """An env that does not give what a wrapper needs (an observation key, an info key)."""
+
+    def __init__(self, env: Any, found: str, expected: str) -> None:
+        super().__init__(f"{env}: {found}; expected {expected}")
+        self.env, self.found, self.expected = env, found, expected
+
+
 class OutputError(UserError, OSError):
     """An output path that cannot be written (a directory where a file goes, no permission, ...)."""
 

@@ -21,7 +21,7 @@ from rcnf_gym.detectors import load
 from rcnf_gym.eval.evaluate import checkpoint_path
 from rcnf_gym.eval.offline import score_episode
 from rcnf_gym.eval.score_cache import load_entry, save_entry, scoring_fingerprint
-from rcnf_gym.wrappers.monitor import detector_window
+from rcnf_gym.monitoring import detector_window
 
 
 def main() -> None:

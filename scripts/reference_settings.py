@@ -25,7 +25,8 @@ from rcnf_gym.detectors.rcnf.cli import _splits
 from rcnf_gym.detectors.state_reference import StateReferencedDetector, state_features
 from rcnf_gym.eval.evaluate import cached_scores, checkpoint_path
 from rcnf_gym.eval.metrics import summarize
-from rcnf_gym.eval.offline import padded_windows, score_benchmark
+from rcnf_gym.eval.offline import score_benchmark
+from rcnf_gym.monitoring import padded_windows
 
 
 def main() -> None:

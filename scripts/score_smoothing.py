@@ -26,7 +26,7 @@ from rcnf_gym.detectors import load
 from rcnf_gym.eval.evaluate import cached_scores, checkpoint_path
 from rcnf_gym.eval.metrics import EpisodeScores, summarize
 from rcnf_gym.eval.offline import score_benchmark
-from rcnf_gym.wrappers.monitor import detector_window
+from rcnf_gym.monitoring import detector_window
 
 KS = (1, 3, 5, 10, 20, 40)
 KINDS = ("gripper_open", "slippage", "spatial_misalignment", "average")

@@ -15,6 +15,7 @@ import numpy as np
 
 from rcnf_gym.data.episodes import episode_index, open_episode_file
 from rcnf_gym.data.windows import DEFAULT_WINDOW
+from rcnf_gym.monitoring import window_frames
 
 WINDOW_KEYS = ("points", "robot_state")
 
@@ -25,7 +26,7 @@ class HDF5WindowDataset:
     Only the episode attributes are read up front; an episode's arrays are read the first time
     one of its windows is asked for, then kept (a few hundred KB an episode). ``pad_start``
     also yields the windows that end before frame ``window-1``, padded with frame 0 (what a monitor
-    sees early in an episode). ``extra_keys`` adds per-frame arrays (e.g. ``anomaly_label``) at
+    sees early in an episode: :func:`~rcnf_gym.monitoring.window_frames`). ``extra_keys`` adds per-frame arrays (e.g. ``anomaly_label``) at
     the window's last frame.
     """
 
@@ -85,7 +86,7 @@ class HDF5WindowDataset:
         if not -len(self) <= i < len(self):
             raise IndexError(f"window index {i} out of range for {len(self)} windows")
         k, end = (int(v) for v in self.rows[i])
-        frames = np.clip(np.arange(end - self.window + 1, end + 1), 0, None)
+        frames = window_frames(end, self.window)
         ep = self._episode(k)
         name = self.episode_names[k]
         item = {

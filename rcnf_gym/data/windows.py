@@ -26,6 +26,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from rcnf_gym.monitoring import window_frames
+
 ROBOT_STATE_DIM = 16
 """joint pos 7 + gripper qpos 2 + eef pos 3 + eef quat 4 (xyzw)."""
 DEFAULT_WINDOW = 12
@@ -121,7 +123,7 @@ class ArrayWindowDataset:
         Each episode is a mapping with ``points (L,N,2)``, ``robot_state (L,16)``, ``task`` and optionally
         ``episode`` (id; defaults to its position). Windows end at frames ``window-1, window-1+stride, ...``;
         with ``pad_start`` they end at ``0, stride, ...`` and frames before 0 repeat frame 0 (what a
-        monitor sees at the start of an episode).
+        monitor sees at the start of an episode: :func:`~rcnf_gym.monitoring.window_frames`).
         """
         if window < 1 or stride < 1:
             raise ValueError(f"window and stride must be >= 1; got window={window}, stride={stride}")
@@ -137,7 +139,7 @@ class ArrayWindowDataset:
             ends = np.arange(first, len(p), stride)
             if len(ends) == 0:
                 continue
-            frames = np.clip(ends[:, None] - np.arange(window - 1, -1, -1)[None, :], 0, None)
+            frames = window_frames(ends, window)
             pts.append(p[frames])
             rs.append(s[frames])
             task += [str(e["task"])] * len(ends)

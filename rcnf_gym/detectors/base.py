@@ -154,11 +154,17 @@ def from_bytes(data: bytes) -> Detector:
 class Detector(abc.ABC):
     """Base class of every detector: fit, score, calibrate, threshold, save, load.
 
-    Subclasses set ``kind``, implement :meth:`fit`, :meth:`score`, :meth:`checkpoint` (what goes in the
-    file besides the common keys) and :meth:`from_checkpoint`.
+    Subclasses set ``kind`` and ``window``, implement :meth:`fit`, :meth:`score`, :meth:`checkpoint`
+    (what goes in the file besides the common keys) and :meth:`from_checkpoint`.
     """
 
     kind: ClassVar[str]
+
+    window: int | None = None
+    """T, the frames of each window the detector scores: what every monitor keeps and pads
+    (:func:`~rcnf_gym.monitoring.detector_window` reads it). Set it in the subclass: a class or
+    instance attribute, or a property (RC-NF and FailDetect: their config's); ``None`` only until
+    :meth:`fit` learns it from the data (the feature baselines)."""
 
     def __init__(self) -> None:
         self.thresholds: dict[str, float] = {}

@@ -49,7 +49,7 @@ class PerTaskDetector(Detector):
     kind = "per_task"
 
     def __init__(self, members: Mapping[str, Detector]) -> None:
-        from rcnf_gym.wrappers.monitor import detector_window  # (imports gymnasium: only when built)
+        from rcnf_gym.monitoring import detector_window
 
         super().__init__()
         if not members:

@@ -134,7 +134,7 @@ class StateReferencedDetector(Detector):
     kind = "state_referenced"
 
     def __init__(self, base: Detector, k: int = 5, reach: float | None = 0.9) -> None:
-        from rcnf_gym.wrappers.monitor import detector_window
+        from rcnf_gym.monitoring import detector_window
 
         super().__init__()
         if not isinstance(base, Detector):

@@ -20,7 +20,7 @@ from rcnf_gym.eval.score_cache import (
     save_member_entries,
     scoring_fingerprint,
 )
-from rcnf_gym.wrappers.monitor import detector_window
+from rcnf_gym.monitoring import detector_window
 
 if TYPE_CHECKING:
     from rcnf_gym.eval.backends import Backend

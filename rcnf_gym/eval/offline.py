@@ -1,8 +1,9 @@
 """Scoring a benchmark file with a detector: one score per frame, from the window ending there.
 
-Frames before ``T - 1`` get the window padded with the episode's first frame, exactly as the
-monitor does online (:class:`~rcnf_gym.wrappers.RCNFMonitorWrapper`), so offline and live
-evaluations see the same windows.
+The windows, their start padding (frames before ``T - 1`` repeat the episode's first frame),
+the batched scoring and the threshold at each frame are the monitoring core's
+(:mod:`rcnf_gym.monitoring`), which every monitor uses online, so offline and live evaluations see
+the same windows and give the same scores, thresholds and verdicts.
 """
 
 from __future__ import annotations
@@ -14,17 +15,7 @@ import numpy as np
 
 from rcnf_gym.data.episodes import episode_index, iter_episodes, open_episode_file, read_episode
 from rcnf_gym.eval.metrics import EpisodeScores
-from rcnf_gym.wrappers.monitor import detector_window, resolve_threshold
-
-
-def padded_windows(frames: np.ndarray, window: int) -> np.ndarray:
-    """All windows of a per-frame array, ``(L, T, ...)``, padded with frame 0 at the start.
-
-    >>> padded_windows(np.arange(4), 3).tolist()
-    [[0, 0, 0], [0, 0, 1], [0, 1, 2], [1, 2, 3]]
-    """
-    idx = np.clip(np.arange(len(frames))[:, None] - np.arange(window - 1, -1, -1)[None, :], 0, None)
-    return frames[idx]
+from rcnf_gym.monitoring import detector_window, padded_windows, score_batch, threshold_at
 
 
 def episode_batches(
@@ -45,11 +36,9 @@ def episode_batches(
 
 
 def score_episode(detector, episode: dict, window: int, batch_size: int = 256) -> np.ndarray:
-    """Per-frame scores of one episode."""
-    out = [
-        np.asarray(detector.score(batch), np.float64)
-        for _, batch in episode_batches(episode, window, batch_size)
-    ]
+    """Per-frame scores of one episode (:func:`~rcnf_gym.monitoring.score_batch` of its padded
+    windows, ``batch_size`` at a time)."""
+    out = [score_batch(detector, batch) for _, batch in episode_batches(episode, window, batch_size)]
     return np.concatenate(out)
 
 
@@ -92,7 +81,7 @@ def score_benchmark(
             if cached is not None and name in cached
             else score_episode(detector, episode, window),
             labels=labels,
-            threshold=resolve_threshold(detector, attrs["task_name"], threshold, np.arange(length)),
+            threshold=threshold_at(detector, attrs["task_name"], np.arange(length), threshold),
             t_anomaly=int(attrs.get("t_anomaly", -1)),
             params=dict(attrs.get("anomaly_params") or {}),
             verified=(attrs.get("anomaly_outcome") or {}).get("verified"),

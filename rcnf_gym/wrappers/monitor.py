@@ -33,101 +33,35 @@ mode.
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-
-class FrameWindow:
-    """The last ``length`` frames of one episode, padded with its first frame until full."""
-
-    def __init__(self, length: int) -> None:
-        if length < 1:
-            raise ValueError(f"window length {length}; expected >= 1")
-        self.length = length
-        self.points: deque[np.ndarray] = deque(maxlen=length)
-        self.robot_state: deque[np.ndarray] = deque(maxlen=length)
-        self.count = 0
-
-    def restart(self, obs: dict) -> None:
-        self.points.clear()
-        self.robot_state.clear()
-        self.count = 0
-        self.push(obs)
-
-    def push(self, obs: dict) -> None:
-        points = np.asarray(obs["points"], dtype=np.float32)
-        state = np.asarray(obs["robot_state"], dtype=np.float32)
-        if not (np.isfinite(points).all() and np.isfinite(state).all()):
-            raise ValueError(
-                "observation has NaN or inf in 'points' or 'robot_state'; the monitor needs finite frames"
-            )
-        if not self.points:  # pad with the first frame
-            for _ in range(self.length - 1):
-                self.points.append(points)
-                self.robot_state.append(state)
-        self.points.append(points)
-        self.robot_state.append(state)
-        self.count += 1
-
-    @property
-    def full(self) -> bool:
-        return self.count >= self.length
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(T, N, 2)`` points and ``(T, 16)`` robot state of the window."""
-        return np.stack(self.points), np.stack(self.robot_state)
-
-
-def detector_window(detector) -> int:
-    """The window length T a detector was trained with."""
-    for attr in ("window", "T"):
-        value = getattr(detector, attr, None)
-        if isinstance(value, int | np.integer):
-            return int(value)
-    config = getattr(detector, "config", None)
-    for attr in ("window", "T", "time_steps"):
-        value = getattr(config, attr, None)
-        if isinstance(value, int | np.integer):
-            return int(value)
-    raise ValueError(f"cannot tell the window length of {type(detector).__name__}; pass window=")
-
-
-def checked_score_every(score_every: Any) -> int:
-    """``score_every`` as an int, or a ``ValueError`` naming the bad value."""
-    if isinstance(score_every, bool) or not isinstance(score_every, int | np.integer) or score_every < 1:
-        raise ValueError(f"score_every={score_every!r}; expected an int >= 1 (steps)")
-    return int(score_every)
-
-
-def resolve_threshold(detector, task: str, threshold: float | dict | None, t: Any = None) -> Any:
-    """The user's threshold (a float, or a dict per task), else the detector's calibrated one.
-
-    With ``t`` (a window's end frame, or an array of them) a detector with a time-varying threshold
-    (``threshold_at(task, t)``: FailDetect's functional band) gives its level at ``t``; every other
-    detector its one per-task threshold.
-    """
-    if isinstance(threshold, dict):
-        if task not in threshold:
-            raise ValueError(f"no threshold for task {task!r}; thresholds given for {sorted(threshold)}")
-        return float(threshold[task])
-    if threshold is not None:
-        return float(threshold)
-    if t is not None and hasattr(detector, "threshold_at"):
-        return detector.threshold_at(task, t)
-    return float(detector.threshold(task))
+from rcnf_gym.monitoring import (
+    MONITOR_KEYS,
+    EpisodeMonitor,
+    MonitorCore,
+    check_monitored_space,
+    env_name,
+    info_task,
+    verdict,
+)
 
 
 class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Adds ``anomaly_score``, ``anomaly_threshold`` and ``anomaly_detected`` to every info.
 
+    A thin layer over :class:`~rcnf_gym.monitoring.MonitorCore` (windows, padding, thresholds and
+    verdicts are the monitoring core's, shared with every other monitor and the evaluations).
+
     Args:
-        env: an env whose observations hold ``points`` and ``robot_state`` and whose info holds
-            ``task_name`` (any LiberoEnv stack does).
+        env: an env whose observations are a Dict holding ``points`` and ``robot_state`` and whose
+            reset info holds ``task_name`` (any rcnf-gym env stack does); anything else is refused
+            with an :class:`~rcnf_gym.errors.IncompatibleEnvError` (the observation space here, the
+            info at the first reset).
         detector: any :class:`~rcnf_gym.detectors.Detector`.
-        window: T (default: the detector's).
+        window: T (default: the detector's ``window``).
         threshold: a float for every task, a dict per task, or None for the calibrated ones (for
             FailDetect its band's level at each frame, so ``anomaly_threshold`` varies over time).
         score_every: score every k-th step only (1: every step); in between the last score and
@@ -148,29 +82,37 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         score_every: int = 1,
         asynchronous: bool = False,
     ) -> None:
-        checked_score_every(score_every)
+        self.core = MonitorCore(detector, window, threshold, score_every)
+        check_monitored_space(env.observation_space, f"RCNFMonitorWrapper around {env_name(env)}")
         gym.utils.RecordConstructorArgs.__init__(
             self, window=window, threshold=threshold, score_every=score_every, asynchronous=asynchronous
         )
         gym.Wrapper.__init__(self, env)
         self.detector = detector
-        self.window = FrameWindow(window or detector_window(detector))
         self.threshold_setting = threshold
-        self.score_every = int(score_every)
-        self.task: str | None = None
+        self.score_every = self.core.score_every
+        self.episode: EpisodeMonitor | None = None
         self.threshold = float("nan")
         self.scores: list[float] = []
-        self.t = 0
         self.asynchronous = bool(asynchronous)
         self.scoring = None  # the ScoringProcess, started at the first reset
         self._pending: tuple[float, bool] = (float("nan"), False)  # threshold and fullness in flight
-        self._last: tuple[float, float, bool] = (float("nan"), float("nan"), False)
+
+    @property
+    def task(self) -> str | None:
+        """The current episode's task."""
+        return None if self.episode is None else self.episode.task
+
+    @property
+    def t(self) -> int:
+        """The current frame's index in its episode."""
+        return 0 if self.episode is None else self.episode.t
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        self.task = info["task_name"]  # its threshold is resolved with each scored window
-        self.window.restart(obs)
-        self.scores, self.t = [], 0
+        task = info_task(info, f"RCNFMonitorWrapper around {env_name(self.env)}")
+        self.episode = self.core.start(obs, task)
+        self.scores = []
         if self.asynchronous and self.scoring is None:
             from rcnf_gym.wrappers.scoring_process import ScoringProcess
 
@@ -179,8 +121,9 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        self.window.push(obs)
-        self.t += 1
+        if self.episode is None:
+            raise gym.error.ResetNeeded("RCNFMonitorWrapper: call reset() before step()")
+        self.episode.push(obs)
         return obs, reward, terminated, truncated, self._score(info, wait=terminated or truncated)
 
     def close(self):
@@ -190,53 +133,31 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         super().close()
 
     def _score(self, info: dict, wait: bool) -> dict[str, Any]:
+        episode = self.episode
         if self.scoring is not None and self.scoring.pending:  # scored while the env stepped
-            self._last = verdict(float(self.scoring.result()[0]), *self._pending)
-        if self.t % self.score_every == 0:
-            batch = window_batch([self.window.arrays()], [self.task])
-            threshold = float(resolve_threshold(self.detector, self.task, self.threshold_setting, self.t))
-            if self.scoring is None:
-                self._last = verdict(float(self.detector.score(batch)[0]), threshold, self.window.full)
-            elif wait:
-                self._last = verdict(float(self.scoring.score(batch)[0]), threshold, self.window.full)
+            episode.last = verdict(float(self.scoring.result()[0]), *self._pending)
+        if self.scoring is None:
+            self.core.update([episode])
+        elif self.core.due(episode):
+            if wait:
+                self.core.judge(episode, float(self.scoring.score(self.core.batch([episode]))[0]))
             else:
-                self.scoring.submit(batch)
-                self._pending = (threshold, self.window.full)
-        score, self.threshold, detected = self._last
-        self.scores.append(score)
-        info = dict(info)
-        info["anomaly_score"] = score
-        info["anomaly_threshold"] = self.threshold
-        info["anomaly_detected"] = detected
-        return info
-
-
-def verdict(score: float, threshold: float, full: bool) -> tuple[float, float, bool]:
-    """What a monitor reports for one scored window: score, threshold, alarm (only once full).
-
-    >>> verdict(2.0, 1.0, full=True), verdict(2.0, 1.0, full=False)
-    ((2.0, 1.0, True), (2.0, 1.0, False))
-    """
-    return score, threshold, bool(full and score > threshold)
-
-
-def window_batch(arrays: list[tuple[np.ndarray, np.ndarray]], tasks: list[str]) -> dict[str, Any]:
-    """The detector batch of some windows (:meth:`FrameWindow.arrays` each) and their tasks."""
-    return {
-        "points": np.stack([a[0] for a in arrays]),
-        "robot_state": np.stack([a[1] for a in arrays]),
-        "task": list(tasks),
-    }
+                self.scoring.submit(self.core.batch([episode]))
+                self._pending = (float(self.core.threshold_at(episode.task, episode.t)), episode.window.full)
+        self.threshold = episode.last[1]
+        self.scores.append(episode.last[0])
+        return episode.info(info)
 
 
 class VectorRCNFMonitor(gym.vector.VectorWrapper):
     """The monitor for a whole vector env: one window per sub-env, all scored in one batched call.
 
     Handles gymnasium 1.x next-step autoreset: the step after a sub-env ends returns its reset
-    observation, which starts that sub-env's window afresh. ``infos`` get the same three keys as
+    observation, which starts that sub-env's episode afresh. ``infos`` get the same three keys as
     :class:`RCNFMonitorWrapper`, as arrays over the sub-envs (with gymnasium's ``_key`` masks), with
     the same values. ``score_every=k`` scores a sub-env at its frames 0, k, 2k, ... (the sub-envs due
     in one batched call, none when none is due) and repeats its last score and verdict in between.
+    The env is checked as :class:`RCNFMonitorWrapper` checks it (``single_observation_space``).
     """
 
     def __init__(
@@ -247,56 +168,51 @@ class VectorRCNFMonitor(gym.vector.VectorWrapper):
         threshold: float | dict | None = None,
         score_every: int = 1,
     ) -> None:
-        self.score_every = checked_score_every(score_every)
+        self.core = MonitorCore(detector, window, threshold, score_every)
+        self.who = f"VectorRCNFMonitor around {env_name(env)}"
+        check_monitored_space(env.single_observation_space, self.who)
         super().__init__(env)
         self.detector = detector
-        length = window or detector_window(detector)
-        self.windows = [FrameWindow(length) for _ in range(self.num_envs)]
+        self.score_every = self.core.score_every
         self.threshold_setting = threshold
+        self.episodes: list[EpisodeMonitor | None] = [None] * self.num_envs
         self.restart_next = np.zeros(self.num_envs, dtype=bool)
-        self.t = np.zeros(self.num_envs, dtype=np.int64)  # each sub-env's frame index
-        self.last_score = np.full(self.num_envs, np.nan)
-        self.last_threshold = np.full(self.num_envs, np.nan)
-        self.last_detected = np.zeros(self.num_envs, dtype=bool)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Each sub-env's frame index in its episode."""
+        return np.array([0 if e is None else e.t for e in self.episodes], dtype=np.int64)
 
     def reset(self, *, seed=None, options=None):
         obs, infos = self.env.reset(seed=seed, options=options)
-        for i, window in enumerate(self.windows):
-            window.restart(_sub_obs(obs, i))
+        mask = (options or {}).get("reset_mask")
+        for i in range(self.num_envs):
+            if mask is None or mask[i] or self.episodes[i] is None:
+                self._start(i, obs, infos)
         self.restart_next[:] = False
-        self.t[:] = 0
         return obs, self._score(infos)
 
     def step(self, actions):
         obs, rewards, terminated, truncated, infos = self.env.step(actions)
-        for i, window in enumerate(self.windows):
-            if self.restart_next[i]:
-                window.restart(_sub_obs(obs, i))
-                self.t[i] = 0
+        for i, episode in enumerate(self.episodes):
+            if self.restart_next[i] or episode is None:
+                self._start(i, obs, infos)
             else:
-                window.push(_sub_obs(obs, i))
-                self.t[i] += 1
+                episode.push(_sub_obs(obs, i))
         self.restart_next = np.asarray(terminated) | np.asarray(truncated)
         return obs, rewards, terminated, truncated, self._score(infos)
 
+    def _start(self, i: int, obs: dict, infos: dict) -> None:
+        info_task(infos, self.who)  # (refuses an env whose infos do not name the task)
+        self.episodes[i] = self.core.start(_sub_obs(obs, i), str(infos["task_name"][i]))
+
     def _score(self, infos: dict) -> dict:
-        tasks = [str(t) for t in infos["task_name"]]
-        due = np.flatnonzero(self.t % self.score_every == 0)
-        if due.size:
-            batch = window_batch([self.windows[i].arrays() for i in due], [tasks[i] for i in due])
-            scores = np.asarray(self.detector.score(batch), dtype=np.float64)
-            for i, score in zip(due, scores, strict=True):
-                threshold = float(
-                    resolve_threshold(self.detector, tasks[i], self.threshold_setting, int(self.t[i]))
-                )
-                self.last_score[i], self.last_threshold[i], self.last_detected[i] = verdict(
-                    float(score), threshold, self.windows[i].full
-                )
+        self.core.update(self.episodes)
         infos = dict(infos)
         mask = np.ones(self.num_envs, dtype=bool)
-        infos["anomaly_score"], infos["_anomaly_score"] = self.last_score.copy(), mask
-        infos["anomaly_threshold"], infos["_anomaly_threshold"] = self.last_threshold.copy(), mask.copy()
-        infos["anomaly_detected"], infos["_anomaly_detected"] = self.last_detected.copy(), mask.copy()
+        for k, key in enumerate(MONITOR_KEYS):
+            infos[key] = np.array([e.last[k] for e in self.episodes], dtype=bool if k == 2 else np.float64)
+            infos[f"_{key}"] = mask.copy()
         return infos
 
 

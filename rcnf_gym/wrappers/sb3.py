@@ -34,7 +34,7 @@ False
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from os import PathLike
 from typing import Any
 
@@ -42,16 +42,14 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from rcnf_gym.wrappers.monitor import (
-    FrameWindow,
-    checked_score_every,
-    detector_window,
-    resolve_threshold,
-    verdict,
-    window_batch,
+from rcnf_gym.monitoring import (
+    FRAME_KEYS,
+    EpisodeMonitor,
+    MonitorCore,
+    check_monitored_space,
+    env_name,
+    info_task,
 )
-
-FRAME_KEYS = ("points", "robot_state")
 
 
 def _frame(obs: Mapping[str, Any], i: int | None = None) -> dict[str, np.ndarray]:
@@ -69,7 +67,8 @@ class SB3RCNFMonitor(VecEnvWrapper):
             (and reset infos) holding ``task_name``, e.g. ``DummyVecEnv`` of rcnf-gym envs.
         detector: any :class:`~rcnf_gym.detectors.Detector`.
         window: T (default: the detector's).
-        threshold: a float for every task, a dict per task, or None for the calibrated ones.
+        threshold: a float for every task, a dict per task, or None for the calibrated ones (for
+            FailDetect its band's level at each frame, exactly as the gymnasium monitors give it).
         score_every: score a sub-env at its frames 0, k, 2k, ... only (the sub-envs due in one
             call) and repeat its last score and verdict in between, as the gymnasium monitors do.
 
@@ -85,84 +84,67 @@ class SB3RCNFMonitor(VecEnvWrapper):
         threshold: float | dict | None = None,
         score_every: int = 1,
     ) -> None:
-        self.score_every = checked_score_every(score_every)
-        space = venv.observation_space
-        if not isinstance(space, gym.spaces.Dict) or not set(FRAME_KEYS) <= set(space.spaces):
-            raise ValueError(
-                f"observation space {space}; expected a Dict space with keys {list(FRAME_KEYS)} "
-                "(put the monitor below wrappers that change the observations)"
-            )
-        if not callable(getattr(detector, "score", None)):
-            raise TypeError(f"detector {type(detector).__name__} has no score(batch) method")
+        self.core = MonitorCore(detector, window, threshold, score_every)
+        self.who = f"SB3RCNFMonitor around {env_name(venv)}"
+        check_monitored_space(
+            venv.observation_space,
+            f"{self.who} (put the monitor below wrappers that change the observations)",
+        )
         super().__init__(venv)
         self.detector = detector
-        length = window or detector_window(detector)
-        self.windows = [FrameWindow(length) for _ in range(self.num_envs)]
+        self.score_every = self.core.score_every
         self.threshold_setting = threshold
-        self.tasks: list[str] = [""] * self.num_envs
+        self.episodes: list[EpisodeMonitor | None] = [None] * self.num_envs
         self.reset_infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         self.last_scores = np.full(self.num_envs, np.nan)
-        self._thresholds: dict[str, float] = {}
-        self.t = np.zeros(self.num_envs, dtype=np.int64)  # each sub-env's frame index
-        self._last: list[tuple[float, bool]] = [(float("nan"), False)] * self.num_envs  # score, full
+
+    @property
+    def tasks(self) -> list[str]:
+        """Each sub-env's current task."""
+        return ["" if e is None else e.task for e in self.episodes]
+
+    @property
+    def t(self) -> np.ndarray:
+        """Each sub-env's frame index in its episode."""
+        return np.array([0 if e is None else e.t for e in self.episodes], dtype=np.int64)
 
     def reset(self):
         obs = self.venv.reset()
         infos = [self._venv_reset_info(i) for i in range(self.num_envs)]
-        for i, window in enumerate(self.windows):
-            self.tasks[i] = self._task(infos[i], i)
-            window.restart(_frame(obs, i))
-        scores = self._score_batch([w.arrays() for w in self.windows], self.tasks)
-        self.t[:] = 0
-        self._last = [(float(score), w.full) for score, w in zip(scores, self.windows, strict=True)]
-        self.reset_infos = [
-            self._annotate(info, *self._last[i], self.tasks[i]) for i, info in enumerate(infos)
-        ]
-        self.last_scores = scores
+        self.episodes = [self._start(obs, i, info) for i, info in enumerate(infos)]
+        self.core.update(self.episodes)
+        self.reset_infos = [e.info(info) for e, info in zip(self.episodes, infos, strict=True)]
+        self.last_scores = np.array([e.last[0] for e in self.episodes])
         return obs
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        infos = [dict(info) for info in infos]
-        tasks = list(self.tasks)
-        ended = [i for i in range(self.num_envs) if dones[i]]
-        for i, window in enumerate(self.windows):
+        ending = list(self.episodes)
+        for i, episode in enumerate(ending):
             if dones[i]:
                 if "terminal_observation" not in infos[i]:
                     raise ValueError(
                         f"sub-env {i} is done but its info has no 'terminal_observation'; expected "
                         "an SB3 VecEnv (which auto-resets and keeps the episode's last observation there)"
                     )
-                window.push(_frame(infos[i]["terminal_observation"]))
+                episode.push(_frame(infos[i]["terminal_observation"]))
             else:
-                window.push(_frame(obs, i))
-            self.t[i] += 1
-        due = [i for i in range(self.num_envs) if self.t[i] % self.score_every == 0]
-        arrays = [self.windows[i].arrays() for i in due]
-        full = [self.windows[i].full for i in due]
+                episode.push(_frame(obs, i))
         new_infos = {}
-        for i in ended:  # the next episode's frame 0, scored in the same call
+        for i in np.flatnonzero(dones):  # the next episode's frame 0, scored in the same call
             new_infos[i] = self._venv_reset_info(i)
-            self.tasks[i] = self._task(new_infos[i], i)
-            self.windows[i].restart(_frame(obs, i))
-            self.t[i] = 0
-            arrays.append(self.windows[i].arrays())
-        scores = (
-            self._score_batch(arrays, [tasks[i] for i in due] + [self.tasks[i] for i in ended])
-            if arrays
-            else []
-        )
-        for k, i in enumerate(due):
-            self._last[i] = (float(scores[k]), full[k])
-        for i in range(self.num_envs):
-            infos[i] = self._annotate(infos[i], *self._last[i], tasks[i])
+            self.episodes[i] = self._start(obs, i, new_infos[i])
+        self.core.update(ending + [self.episodes[i] for i in new_infos])
+        infos = [e.info(info) for e, info in zip(ending, infos, strict=True)]
         self.last_scores = np.array([info["anomaly_score"] for info in infos])
-        for k, i in enumerate(ended):
-            self._last[i] = (float(scores[len(due) + k]), self.windows[i].full)
-            self.reset_infos[i] = self._annotate(new_infos[i], *self._last[i], self.tasks[i])
+        for i, info in new_infos.items():
+            self.reset_infos[i] = self.episodes[i].info(info)
         return obs, rewards, dones, infos
 
     # ------------------------------------------------------------------ helpers
+    def _start(self, obs: Mapping[str, Any], i: int, info: Mapping[str, Any]) -> EpisodeMonitor:
+        return self.core.start(_frame(obs, i), info_task(info, f"{self.who}, sub-env {i}"))
+
     def _venv_reset_info(self, i: int) -> dict[str, Any]:
         """Sub-env ``i``'s reset info: from the first VecEnv down the stack that has it (SB3's
         wrappers such as ``VecMonitor`` keep empty ``reset_infos`` of their own)."""
@@ -172,33 +154,11 @@ class SB3RCNFMonitor(VecEnvWrapper):
             if infos is not None and len(infos) > i and "task_name" in infos[i]:
                 return dict(infos[i])
             if not isinstance(venv, VecEnvWrapper):
-                raise ValueError(
-                    f"sub-env {i}'s reset info has no 'task_name' (got keys {sorted(infos[i]) if infos else []}); "
-                    "expected rcnf-gym envs, whose reset info names the task, in an SB3 VecEnv that "
-                    "keeps reset_infos (DummyVecEnv, SubprocVecEnv)"
+                info_task(
+                    infos[i] if infos and len(infos) > i else {},
+                    f"{self.who}, sub-env {i} (an SB3 VecEnv that keeps reset_infos: DummyVecEnv, SubprocVecEnv)",
                 )
             venv = venv.venv
-
-    def _task(self, info: Mapping[str, Any], i: int) -> str:
-        task = str(info["task_name"])
-        if task not in self._thresholds:
-            self._thresholds[task] = resolve_threshold(self.detector, task, self.threshold_setting)
-        return task
-
-    def _score_batch(self, arrays: Sequence[tuple[np.ndarray, np.ndarray]], tasks: list[str]) -> np.ndarray:
-        scores = np.asarray(self.detector.score(window_batch(arrays, tasks)), dtype=np.float64).reshape(-1)
-        if scores.shape != (len(tasks),):
-            raise ValueError(
-                f"detector returned {scores.shape[0]} scores for a batch of {len(tasks)} windows"
-            )
-        return scores
-
-    def _annotate(self, info: dict, score: float, full: bool, task: str) -> dict[str, Any]:
-        score, threshold, detected = verdict(float(score), self._thresholds[task], full)
-        info["anomaly_score"] = score
-        info["anomaly_threshold"] = threshold
-        info["anomaly_detected"] = detected
-        return info
 
 
 class SB3AnomalyPenalty(VecEnvWrapper):

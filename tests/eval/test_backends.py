@@ -107,7 +107,11 @@ def test_a_missing_ray_names_the_fix(monkeypatch):
 
 
 def test_cli_evaluate_backend_flags(monkeypatch, tmp_path, capsys):
-    import rcnf_gym.eval.evaluate as evaluate_module
+    import importlib
+
+    evaluate_module = importlib.import_module(
+        "rcnf_gym.eval.evaluate"
+    )  # (rcnf_gym.eval.evaluate: the function)
     from rcnf_gym.cli import main
 
     with pytest.raises(SystemExit):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from monitor_standins import Jump, StepDetector
 
+from rcnf_gym.errors import BadValueError
 from rcnf_gym.wrappers import RCNFMonitorWrapper, VectorRCNFMonitor
 
 MONITOR_KEYS = {"anomaly_score": float, "anomaly_threshold": float, "anomaly_detected": bool}
@@ -49,7 +50,9 @@ def test_padded_window_before_it_is_full_and_detection_at_the_right_step():
 def test_user_thresholds_override_the_calibrated_ones():
     assert RCNFMonitorWrapper(Jump(), StepDetector(), threshold=0.5).reset()[1]["anomaly_threshold"] == 0.5
     assert RCNFMonitorWrapper(Jump(task="TASK_B"), StepDetector()).reset()[1]["anomaly_threshold"] == 2.0
-    with pytest.raises(ValueError, match="no threshold for task 'TASK_A'"):
+    with pytest.raises(
+        BadValueError, match=r"threshold: got \{'TASK_B': 1.0\}, expected a threshold for task 'TASK_A'"
+    ):
         RCNFMonitorWrapper(Jump(), StepDetector(), threshold={"TASK_B": 1.0}).reset()
 
 

@@ -69,7 +69,7 @@ def test_score_every_one_is_every_step_and_bad_values_raise():
         env.step(np.zeros(7, np.float32))
     assert detector.calls == 5
     for bad in (0, 1.5, True):
-        with pytest.raises(ValueError, match="score_every="):
+        with pytest.raises(ValueError, match="score_every: got"):
             RCNFMonitorWrapper(Line(), detector, score_every=bad)
 
 
@@ -90,5 +90,5 @@ def test_vector_monitor_score_every_matches_the_per_env_monitor_and_batches_the_
         infos_vec, infos_ref = vec.step(actions)[4], per_env.step(actions)[4]
     assert detector.calls < 15 and sum(detector.sizes) < 2 * 15  # not every sub-env every step
     assert max(detector.sizes) == 2  # the sub-envs due together go in one call
-    with pytest.raises(ValueError, match="score_every=0"):
+    with pytest.raises(ValueError, match="score_every: got 0"):
         VectorRCNFMonitor(gym.vector.SyncVectorEnv(makers), detector, score_every=0)

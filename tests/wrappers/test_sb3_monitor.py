@@ -159,7 +159,10 @@ def test_penalty_and_monitor_errors_name_the_problem():
     env.reset()
     with pytest.raises(ValueError, match="not finite"):
         env.step(np.zeros((1, 7), np.float32))
-    with pytest.raises(ValueError, match="expected a Dict space with keys"):
+    with pytest.raises(
+        ValueError,
+        match="its observation space is Box.*not a Dict.*expected an env whose observations are a Dict holding .points.",
+    ):
         SB3RCNFMonitor(DummyVecEnv([lambda: gym.make("CartPole-v1")]), StepDetector())
 
     class NoTask(Jump):
@@ -277,5 +280,5 @@ def test_sb3_monitor_score_every_matches_the_gymnasium_monitor():
         assert keys(first[i]) == keys(ref_first)
         assert [keys(s[i]) for s in steps] == [keys(x) for x in ref_steps]
         assert [keys(r[i]) for r in resets] == [keys(x) for x in ref_resets]
-    with pytest.raises(ValueError, match="score_every=0"):
+    with pytest.raises(ValueError, match="score_every: got 0"):
         SB3RCNFMonitor(DummyVecEnv(fns), detector, score_every=0)

@@ -68,6 +68,11 @@ class FailDetectDetector(Detector):
             )
         return self.model, self.vocab, self.norm
 
+    @property
+    def window(self) -> int:
+        """T, the frames of each window (the config's ``window``)."""
+        return self.config.window
+
     # -- Detector interface -------------------------------------------------------------------
     def fit(self, train: WindowDataset, val: WindowDataset | None = None, **kw: Any) -> FailDetectDetector:
         """Rectified flow matching; keywords go to

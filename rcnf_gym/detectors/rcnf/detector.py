@@ -156,6 +156,11 @@ class RCNFDetector(Detector):
             warnings.warn(f"could not trace the RC-NF flow ({e}); scoring with eager PyTorch", stacklevel=3)
             return None
 
+    @property
+    def window(self) -> int:
+        """T, the frames of each window (the config's ``window``)."""
+        return self.config.window
+
     def resolve_task(self, task: str) -> str:
         _, vocab, _ = self._require()
         return vocab.resolve(task)
