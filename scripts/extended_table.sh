@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The extended-suite table (README "Results on the extended suite"): every detector kind, raw and
+# The extended-suite table (docs/results.md, "The extended suite"): every detector kind, raw and
 # referenced, evaluated on `build-benchmark --suite extended`. Resumable: rerun after an
 # interruption, each step skips what is done.
 #

@@ -18,7 +18,7 @@ FD_EPOCHS=${FD_EPOCHS:-20}
 DEVICE=${DEVICE:-cpu}
 lane=${1:-all}
 run() { [[ $lane == all || $lane == "$1" ]]; }
-if run demos; then      # 3 rounds over the 50 layouts (90 train, 12 val episodes), then 30 + 30 calibration
+if run demos; then      # 3 passes over the 50 layouts (90 train, 12 val episodes), then 30 + 30 calibration
   rcnf-gym collect --tasks fetch --episodes 150 --workers "$WORKERS" --out "$DEMOS"
   rcnf-gym collect --tasks fetch --splits calib1,calib2 --episodes 60 --workers "$WORKERS" --out "$DEMOS"
 fi

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The full-size runs behind the README's tables, on CPU, in the order they depend on each other.
+# The full-size runs behind docs/results.md's tables, on CPU, in the order they depend on each other.
 # Every step is resumable (rerun the script after an interruption) and skips what is done.
 #
 #   scripts/full_run.sh [lane]     lane: all (default) | demos | benchmark | val_benchmark | calib |
@@ -8,14 +8,12 @@
 #                                  lanes of five tasks; eval picks up runs/rcnf_per_task[_h64] if
 #                                  they exist)
 #
-# What the README's tables were made with, on a shared 2-core CPU machine (times at load 3-4):
-# demos ~40 min, benchmark ~50 min, calibration extras ~10 min, RC-NF ~40 min, ablations ~20 min,
-# baselines ~15 min, evaluation ~20 min; `benchmark`/`calib`/`baselines` and `train`/`ablations` can
-# run as two parallel lanes. Session 6, at a load of about 2: demos 18 min, benchmark 18, calib 5,
-# per_task 64 at width 32 (two lanes), evaluating it with Mahalanobis and kNN 3 (--workers 2).
-# Session 7: val_benchmark 10, per_task at width 64 97 (eight tasks, two lanes). Training runs on
-# one torch thread (OMP_NUM_THREADS=1): on a shared 2-core machine two threads were measured up to
-# 20x slower. With a GPU, pass DEVICE=cuda and the paper's schedule (STRIDE=1 EPOCHS=100).
+# Times on a 2-core CPU machine (up to 2x longer when other jobs share it): demos 18-40 min,
+# benchmark 18-50, val_benchmark 10, calibration extras 5-10, RC-NF ~40, ablations ~20, baselines
+# ~15, evaluation ~20; per_task about 64 min at width 32 and 2 h at width 64 (two lanes).
+# `benchmark`/`calib`/`baselines` and `train`/`ablations` can run as two parallel lanes. Training
+# runs on one torch thread (OMP_NUM_THREADS=1): on a shared 2-core machine two threads were
+# measured up to 20x slower. With a GPU, pass DEVICE=cuda and the paper's schedule (STRIDE=1 EPOCHS=100).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export OMP_NUM_THREADS=1
@@ -24,13 +22,13 @@ BENCH=data/libero_anomaly10.h5
 VAL_BENCH=data/libero_anomaly10_val.h5   # the same anomalies on the validation init states: for tuning
 WORKERS=${WORKERS:-2}
 STRIDE=${STRIDE:-3}          # training windows every 3rd frame (CPU budget; the default is 1)
-EPOCHS=${EPOCHS:-16}         # the default is 100; see the README for what the CPU allowed
+EPOCHS=${EPOCHS:-16}         # the default is 100; 16 is the CPU budget of docs/results.md
 ABL_STRIDE=${ABL_STRIDE:-8}
 ABL_EPOCHS=${ABL_EPOCHS:-6}
 FD_STRIDE=${FD_STRIDE:-4}
 FD_EPOCHS=${FD_EPOCHS:-10}
 PT_EPOCHS=${PT_EPOCHS:-64}   # per-task models: 64 epochs took RC-NF to 0.915 / 0.852 at demo scale
-PT_HIDDEN=${PT_HIDDEN:-64}   # per-task RCPQNet width, chosen on VAL_BENCH (32: session 6's row)
+PT_HIDDEN=${PT_HIDDEN:-64}   # per-task RCPQNet width, chosen on VAL_BENCH (32: the width-32 row)
 PT_OUT=${PT_OUT:-runs/rcnf_per_task_h64}
 PT_LANES=${PT_LANES:-"0,2,4,6,8 1,3,5,7,9"}  # one training process (one core) per lane
 DEVICE=${DEVICE:-cpu}
@@ -47,7 +45,7 @@ fi
 if run val_benchmark; then  # 6 episodes per task and anomaly on the validation init states 30-33 (10 min)
   rcnf-gym build-benchmark --split val --episodes 6 --workers "$WORKERS" --out "$VAL_BENCH"
 fi
-if run calib; then      # 3 rounds over the calibration init states: 9 episodes per split and task
+if run calib; then      # 3 passes over the calibration init states: 9 episodes per split and task
   rcnf-gym collect --tasks all --splits calib1,calib2 --episodes 18 --workers "$WORKERS" --out "$DEMOS"
 fi
 if run variants; then   # the paper's supplementary set: the three wrong-compartment book tasks

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Issue 6's next run: the per-task RC-NFs trained longer (96 epochs), evaluated on validation and
+# The per-task RC-NFs trained longer (96 epochs), evaluated on validation and
 # test, then width 128 on the tasks validation favoured before (2, 4, 7), chosen per task on
 # validation only, and that choice evaluated on test. Needs scripts/full_run.sh's demos, calib,
 # val_benchmark and benchmark. Every step is resumable and skips what is done: rerun it after an
-# interruption (a session's background jobs end with the session).
+# interruption.
 #
 #   scripts/per_task_longer.sh            # about 5 h at width 64, then 5 h at width 128 (2 cores)
 #   PT_LANES="9 7,8" scripts/per_task_longer.sh   # the width-64 lanes balanced over the tasks left

@@ -4,8 +4,8 @@
 # task: 2 episodes per anomaly and compartment, as many normal ones). At 8 epochs (stride 1) the
 # shared model and the ten per-task models see every window equally often; at 64 epochs the ten
 # per-task models, and one model shared by tasks 0, 4 and 5. Per-task models are combined with
-# `rcnf-gym combine` and evaluated beside the shared ones and the sanity baselines (README: "One
-# shared RC-NF or one per task?"). Data about 25 min, the 8-epoch models 15 min, the 64-epoch ones
+# `rcnf-gym combine` and evaluated beside the shared ones and the sanity baselines (docs/experiments/
+# shared-vs-per-task.md). Data about 25 min, the 8-epoch models 15 min, the 64-epoch ones
 # about 80 min, on 2 cores (two training lanes of one torch thread each). Resumable: every step
 # skips what is done.
 #   scripts/tasks_demo.sh

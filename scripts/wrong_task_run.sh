@@ -9,7 +9,7 @@
 #
 #   scripts/wrong_task_run.sh          resumable: every step skips what is done
 #
-# Session 8, on a shared 2-core CPU (times with other jobs running): the rollouts 4 min (60
+# Times on a shared 2-core CPU (with other jobs running): the rollouts 4 min (60
 # episodes, 1 worker), the demonstrations 12 min (200 episodes, 1 worker), each RC-NF about 35 min.
 set -euo pipefail
 cd "$(dirname "$0")/.."
