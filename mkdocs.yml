@@ -47,6 +47,7 @@ nav:
       - Environments: api/envs.md
       - Anomalies: api/anomalies.md
       - Wrappers: api/wrappers.md
+      - Monitoring core: api/monitoring.md
       - Detectors: api/detectors.md
       - Data: api/data.md
       - Evaluation: api/eval.md
