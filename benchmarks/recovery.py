@@ -99,24 +99,24 @@ def find_detector(args: argparse.Namespace, tasks: list[int]) -> tuple[Path, str
 
 def train_demo_rcnf(workdir: Path, epochs: int) -> tuple[Path, str]:
     """A small RC-NF on 16 book demonstrations, as ``rcnf-gym demo`` makes it."""
-    from rcnf_gym.cli import main as cli
     from rcnf_gym.data.collect import collect
     from rcnf_gym.demo import demo_jobs
+    from rcnf_gym.detectors.training import TrainOptions, train_detector
 
     workdir.mkdir(parents=True, exist_ok=True)
     ckpt = workdir / "rcnf" / "model.pt"
     if not ckpt.is_file():
         print(f"no detector given and none at {DEMO_DETECTOR}: training a small RC-NF into {workdir}")
         collect(demo_jobs(), workdir / "demos.h5", workers=1)
-        data, out = str(workdir / "demos.h5"), str(workdir / "rcnf")
-        cli(["train", "--data", data, "--out", out, "--epochs", str(epochs), "--resume"])
+        options = TrainOptions(epochs=epochs, resume=True)
+        train_detector("rcnf", workdir / "demos.h5", workdir / "rcnf", options=options)
     return ckpt, f"{ckpt} (trained by this benchmark: 16 book demonstrations, {epochs} epochs)"
 
 
 def train_baseline(kind: str, tasks: list[int], workdir: Path) -> tuple[Path, str]:
     """A ``kind`` baseline fitted and calibrated per task on a few expert demonstrations of ``tasks``."""
-    from rcnf_gym.cli import main as cli
     from rcnf_gym.data.collect import collect, demo_jobs
+    from rcnf_gym.detectors.training import train_detector
 
     tag = "-".join(str(t) for t in tasks)
     run, demos = workdir / f"{kind}_tasks_{tag}", workdir / f"demos_tasks_{tag}.h5"
@@ -126,10 +126,10 @@ def train_baseline(kind: str, tasks: list[int], workdir: Path) -> tuple[Path, st
         jobs = [j for split, n in BASELINE_DEMOS.items() for j in demo_jobs(tasks, n, splits=(split,))]
         workdir.mkdir(parents=True, exist_ok=True)
         collect(jobs, demos, workers=1)
-        cli(["train-baseline", "--kind", kind, "--data", str(demos), "--out", str(run)])
+        train_detector(kind, demos, run)
     per_split = ", ".join(f"{n} {split}" for split, n in BASELINE_DEMOS.items())
     return ckpt, (
-        f"{ckpt} ({kind}, fitted by this benchmark with `rcnf-gym train-baseline --kind {kind}` on "
+        f"{ckpt} ({kind}, fitted by this benchmark with `rcnf-gym train --kind {kind}` on "
         f"{sum(BASELINE_DEMOS.values())} expert demonstrations per task of tasks {tasks} ({per_split} "
         f"init states, {demos}), calibrated per task at alpha 0.05 on calib1/calib2)"
     )

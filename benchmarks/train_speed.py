@@ -33,8 +33,8 @@ def _windows(data: str | None, tasks: list[str] | None, stride: int) -> Any:
     from rcnf_gym.data.windows import DEFAULT_NUM_POINTS, DEFAULT_WINDOW, ArrayWindowDataset
 
     if data is not None:
+        from rcnf_gym.cli.train import task_names
         from rcnf_gym.data.demos import open_window_splits
-        from rcnf_gym.detectors.rcnf.cli import task_names
 
         names = task_names(",".join(tasks)) if tasks else None
         return open_window_splits(data, stride=stride, tasks=names)["train"]

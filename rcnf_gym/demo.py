@@ -6,8 +6,8 @@
    episodes) on held-out init states;
 4. evaluate: print the AUC / AP table and save the score-curve plot.
 
-Every step goes through the same code as the full commands (``collect``, ``train``,
-``build-benchmark``, ``evaluate``); only the sizes are small.
+Every step goes through the same library functions as the full commands (``collect``,
+:func:`~rcnf_gym.detectors.training.train_detector`, ``build-benchmark``, ``evaluate``); only the sizes are small.
 """
 
 from __future__ import annotations
@@ -59,38 +59,43 @@ def benchmark_jobs(per_anomaly: int = 2, suite: str = "paper") -> list[EpisodeJo
     ]
 
 
-def run_demo(out: str | Path = "runs/demo", epochs: int = 8, workers: int = 2, suite: str = "paper") -> dict:
+def run_demo(
+    out: str | Path = "runs/demo",
+    epochs: int = 8,
+    workers: int = 2,
+    suite: str = "paper",
+    progress: bool = True,
+) -> dict:
     """Run the four steps into ``out``; returns the evaluation results.
 
     ``suite="extended"`` rolls the extended families out too (into ``benchmark_extended.h5``) and
     evaluates the Mahalanobis and kNN baselines beside RC-NF (trained on the same demonstrations).
+    Every argument is checked before the first episode is collected; a run stopped part-way goes on
+    from what it finished when run again.
     """
-    from rcnf_gym.cli import main
+    from rcnf_gym.detectors.training import TrainOptions, train_detector
+    from rcnf_gym.errors import BadValueError, check_output, check_positive_int
     from rcnf_gym.eval.evaluate import evaluate
 
-    out = Path(out)
+    check_positive_int("--epochs", epochs)
+    check_positive_int("--workers", workers)
+    if suite not in ("paper", "extended"):
+        raise BadValueError("--suite", suite, "'paper' or 'extended'")
+    out = check_output(out, directory=True)
     start = time.perf_counter()
     print("[1/4] collecting book-task demonstrations")
-    collect(demo_jobs(), out / "demos.h5", workers=workers)
+    collect(demo_jobs(), out / "demos.h5", workers=workers, progress=progress)
     print(f"[2/4] training RC-NF for {epochs} epochs and calibrating")
-    main(
-        [
-            "train",
-            "--data",
-            str(out / "demos.h5"),
-            "--out",
-            str(out / "rcnf"),
-            "--epochs",
-            str(epochs),
-            "--resume",
-        ]
+    train_detector(
+        "rcnf",
+        out / "demos.h5",
+        out / "rcnf",
+        options=TrainOptions(epochs=epochs, resume=True, progress=progress),
     )
     detectors = [out / "rcnf"]
     if suite == "extended":
         for kind in ("mahalanobis", "knn"):
-            main(
-                ["train-baseline", "--kind", kind, "--data", str(out / "demos.h5"), "--out", str(out / kind)]
-            )
+            train_detector(kind, out / "demos.h5", out / kind, options=TrainOptions(progress=progress))
             detectors.append(out / kind)
     print("[3/4] rolling out the anomalies on held-out init states")
     bench = out / ("benchmark.h5" if suite == "paper" else f"benchmark_{suite}.h5")
@@ -98,11 +103,12 @@ def run_demo(out: str | Path = "runs/demo", epochs: int = 8, workers: int = 2, s
         benchmark_jobs(suite=suite),
         bench,
         workers=workers,
+        progress=progress,
         file_attrs={"benchmark": "LIBERO-Anomaly-10 (demo slice)", "benchmark_suite": suite},
     )
     print("[4/4] evaluating")
     eval_dir = out / ("eval" if suite == "paper" else f"eval_{suite}")
-    results = evaluate(bench, detectors, eval_dir)
+    results = evaluate(bench, detectors, eval_dir, progress=progress)
     print((eval_dir / "results.md").read_text())
     print(f"score curves: {eval_dir / 'score_curves_rcnf.png'}; done in {time.perf_counter() - start:.0f} s")
     return results

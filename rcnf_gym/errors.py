@@ -20,6 +20,7 @@ rcnf_gym.errors.BadValueError: --workers: got 0, expected an integer >= 1
 from __future__ import annotations
 
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 
@@ -101,6 +102,17 @@ class ConflictingOptionsError(UserError, ValueError):
     name used twice)."""
 
 
+class NotCalibratedError(UserError, RuntimeError):
+    """A detector used where thresholds are needed before it was calibrated."""
+
+    def __init__(self, path: Any, hint: str = "") -> None:
+        super().__init__(
+            f"{path}: the detector has no thresholds; expected a calibrated detector"
+            + (f" ({hint})" if hint else "")
+        )
+        self.path = path
+
+
 def check_positive_int(what: str, value: Any, minimum: int = 1) -> int:
     """``value`` as an int >= ``minimum``, or a :class:`BadValueError` naming ``what``.
 
@@ -119,3 +131,86 @@ def check_positive_int(what: str, value: Any, minimum: int = 1) -> int:
     ):
         raise BadValueError(what, value, f"an integer >= {minimum}")
     return int(value)
+
+
+def check_fraction(what: str, value: Any) -> float:
+    """``value`` as a float strictly between 0 and 1 (a calibration level), or a :class:`BadValueError`.
+
+    >>> check_fraction("--alpha", 0.05)
+    0.05
+    >>> check_fraction("--alpha", 2)
+    Traceback (most recent call last):
+    ...
+    rcnf_gym.errors.BadValueError: --alpha: got 2, expected a number in (0, 1)
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < 1:
+        raise BadValueError(what, value, "a number in (0, 1)")
+    return float(value)
+
+
+def check_output(path: Any, *, directory: bool = False, what: str = "--out") -> Path:
+    """Check, before any work, that ``path`` can be written: a file (or, with ``directory``, a
+    folder) that is not the other kind, under no file, in a folder this process can write to.
+
+    Nothing is created (a probe file in the nearest existing folder is made and removed at once).
+
+    >>> check_output("runs/x/results.json").as_posix()
+    'runs/x/results.json'
+    >>> check_output("rcnf_gym/errors.py/out.h5")
+    Traceback (most recent call last):
+    ...
+    rcnf_gym.errors.OutputError: --out rcnf_gym/errors.py/out.h5: cannot write output: ...
+    """
+    import os
+    import tempfile
+
+    path = Path(path)
+    label = f"{what} {path}" if what else str(path)
+    if path.exists():
+        if directory and not path.is_dir():
+            raise OutputError(label, "it is a file; expected a folder (or a path that does not exist yet)")
+        if not directory and path.is_dir():
+            raise OutputError(label, "it is a folder; expected a file path")
+    parent = path if directory and path.is_dir() else path.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(label, f"{parent} is a file, so nothing can be created under it")
+    try:  # os.access says yes to root on read-only file systems: try it
+        fd, probe = tempfile.mkstemp(prefix=".rcnf-gym-probe-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise OutputError(label, f"the folder {parent} is not writable ({err.strerror or err})") from err
+    if path.is_file() and not os.access(path, os.W_OK):
+        raise OutputError(label, "the file exists and is read-only")
+    return path
+
+
+def check_device(device: Any) -> str:
+    """``device`` if torch can use it here (``cpu``, ``cuda``, ``cuda:1``, ``mps``), else a
+    :class:`DeviceError` saying what is available. Imports torch.
+
+    >>> check_device("cpu")
+    'cpu'
+    >>> check_device("foo")
+    Traceback (most recent call last):
+    ...
+    rcnf_gym.errors.DeviceError: --device foo: not a torch device; expected cpu, cuda, cuda:N or mps
+    """
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError) as err:
+        raise DeviceError(device, "not a torch device; expected cpu, cuda, cuda:N or mps") from err
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise DeviceError(device, "torch sees no CUDA device on this machine; expected --device cpu")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise DeviceError(device, f"this machine has {torch.cuda.device_count()} CUDA device(s)")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise DeviceError(device, "MPS is not available on this machine; expected --device cpu")
+    elif dev.type not in ("cpu", "cuda", "mps"):
+        raise DeviceError(device, f"device type {dev.type!r} is not supported; expected cpu, cuda or mps")
+    return str(device)

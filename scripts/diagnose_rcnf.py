@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 from sklearn.metrics import average_precision_score, roc_auc_score
 
+from rcnf_gym.cli.train import task_names
 from rcnf_gym.data.demos import HDF5WindowDataset, open_window_splits
 from rcnf_gym.data.episodes import episode_index, iter_episodes
 from rcnf_gym.detectors import load
-from rcnf_gym.detectors.rcnf.cli import task_names
 from rcnf_gym.eval.evaluate import cached_scores, checkpoint_path
 
 ANOMALIES = ("gripper_open", "slippage", "spatial_misalignment")

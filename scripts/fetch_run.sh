@@ -20,7 +20,7 @@ lane=${1:-all}
 run() { [[ $lane == all || $lane == "$1" ]]; }
 if run demos; then      # 3 passes over the 50 layouts (90 train, 12 val episodes), then 30 + 30 calibration
   rcnf-gym collect --tasks fetch --episodes 150 --workers "$WORKERS" --out "$DEMOS"
-  rcnf-gym collect --tasks fetch --splits calib1,calib2 --episodes 60 --workers "$WORKERS" --out "$DEMOS"
+  rcnf-gym collect --tasks fetch --split calib1,calib2 --episodes 60 --workers "$WORKERS" --out "$DEMOS"
 fi
 if run benchmark; then  # Gripper Open, Slippage, Misplace and normal episodes on the test layouts 40-49
   rcnf-gym build-benchmark --tasks fetch --episodes 10 --workers "$WORKERS" --out "$BENCH"
@@ -30,11 +30,11 @@ if run train; then      # calibrates on calib1/calib2 at the end
       --epochs "$EPOCHS" --stride 1 --device "$DEVICE" --resume --no-progress
 fi
 if run baselines; then
-  [[ -f $RUNS/faildetect/model.pt ]] || rcnf-gym train-baseline --kind faildetect --data "$DEMOS" \
+  [[ -f $RUNS/faildetect/model.pt ]] || rcnf-gym train --kind faildetect --data "$DEMOS" \
       --out "$RUNS/faildetect" --epochs "$FD_EPOCHS" --device "$DEVICE" --no-progress
-  rcnf-gym calibrate --model "$RUNS/faildetect/model.pt" --data "$DEMOS"
+  rcnf-gym calibrate --detector "$RUNS/faildetect/model.pt" --data "$DEMOS"
   for k in mahalanobis knn; do
-    [[ -f $RUNS/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --out "$RUNS/$k"
+    [[ -f $RUNS/$k/model.pt ]] || rcnf-gym train --kind "$k" --data "$DEMOS" --out "$RUNS/$k"
   done
 fi
 if run ablations; then  # the four ablations, and the full model on the same (shorter) schedule beside them

@@ -46,7 +46,7 @@ if run val_benchmark; then  # 6 episodes per task and anomaly on the validation 
   rcnf-gym build-benchmark --split val --episodes 6 --workers "$WORKERS" --out "$VAL_BENCH"
 fi
 if run calib; then      # 3 passes over the calibration init states: 9 episodes per split and task
-  rcnf-gym collect --tasks all --splits calib1,calib2 --episodes 18 --workers "$WORKERS" --out "$DEMOS"
+  rcnf-gym collect --tasks all --split calib1,calib2 --episodes 18 --workers "$WORKERS" --out "$DEMOS"
 fi
 if run variants; then   # the paper's supplementary set: the three wrong-compartment book tasks
   rcnf-gym collect --tasks 10,11,12 --episodes 50 --workers "$WORKERS" --out "$DEMOS"
@@ -54,7 +54,7 @@ fi
 if run train; then
   [[ -f runs/rcnf/model.pt ]] || rcnf-gym train --data "$DEMOS" --tasks all --out runs/rcnf \
       --stride "$STRIDE" --epochs "$EPOCHS" --device "$DEVICE" --resume --no-progress
-  rcnf-gym calibrate --model runs/rcnf/model.pt --data "$DEMOS"
+  rcnf-gym calibrate --detector runs/rcnf/model.pt --data "$DEMOS"
 fi
 if run ablations; then
   for ab in no_task_embedding no_robot_state no_positional_branch no_shape_branch; do
@@ -64,11 +64,11 @@ if run ablations; then
   done
 fi
 if run baselines; then
-  [[ -f runs/faildetect/model.pt ]] || rcnf-gym train-baseline --kind faildetect --data "$DEMOS" --tasks all \
+  [[ -f runs/faildetect/model.pt ]] || rcnf-gym train --kind faildetect --data "$DEMOS" --tasks all \
       --out runs/faildetect --stride "$FD_STRIDE" --epochs "$FD_EPOCHS" --device "$DEVICE" --no-progress
-  rcnf-gym calibrate --model runs/faildetect/model.pt --data "$DEMOS"
+  rcnf-gym calibrate --detector runs/faildetect/model.pt --data "$DEMOS"
   for k in mahalanobis knn; do
-    [[ -f runs/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
+    [[ -f runs/$k/model.pt ]] || rcnf-gym train --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
   done
 fi
 if [[ $lane == per_task ]]; then  # two lanes of five tasks (one core each), then one checkpoint

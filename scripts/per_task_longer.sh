@@ -43,7 +43,7 @@ say "width 64, 96 epochs"
 
 say "baselines"
 for k in mahalanobis knn; do
-  [[ -f runs/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
+  [[ -f runs/$k/model.pt ]] || rcnf-gym train --kind "$k" --data "$DEMOS" --tasks all --out "runs/$k"
 done
 
 say "scores relative to similar robot states (rcnf-gym reference)"

@@ -21,8 +21,8 @@ import numpy as np
 
 from rcnf_gym.data.episodes import iter_episodes
 from rcnf_gym.detectors import load
-from rcnf_gym.detectors.rcnf.cli import _splits
 from rcnf_gym.detectors.state_reference import StateReferencedDetector, state_features
+from rcnf_gym.detectors.training import open_splits
 from rcnf_gym.eval.evaluate import cached_scores, checkpoint_path
 from rcnf_gym.eval.metrics import summarize
 from rcnf_gym.eval.offline import score_benchmark
@@ -41,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
     base = load(checkpoint_path(args.model))
     det = StateReferencedDetector(base)
-    splits = _splits(args.data, det.window, 1, getattr(base, "tasks", None), pad_start=True)
+    splits = open_splits(args.data, det.window, 1, getattr(base, "tasks", None), pad_start=True)
     parts = [det._windows(splits[name], 256, prefix) for name, prefix in (("calib1", "s1"), ("calib2", "s2"))]
     eval_dir, bench = args.val
     episodes = list(score_benchmark(base, bench, cached=cached_scores(args.model, bench, eval_dir)))

@@ -18,9 +18,9 @@ mkdir -p "$OUT"
 if [[ ! -f $OUT/demos.h5 ]]; then  # the demo's 16 book demonstrations, plus as many of each variant
   cp "$DEMO/demos.h5" "$OUT/demos.tmp.h5" && mv "$OUT/demos.tmp.h5" "$OUT/demos.h5"
 fi
-rcnf-gym collect --tasks 10,11,12 --splits train --episodes 8 --out "$OUT/demos.h5"
-rcnf-gym collect --tasks 10,11,12 --splits val --episodes 2 --out "$OUT/demos.h5"
-rcnf-gym collect --tasks 10,11,12 --splits calib1,calib2 --episodes 6 --out "$OUT/demos.h5"
+rcnf-gym collect --tasks 10,11,12 --split train --episodes 8 --out "$OUT/demos.h5"
+rcnf-gym collect --tasks 10,11,12 --split val --episodes 2 --out "$OUT/demos.h5"
+rcnf-gym collect --tasks 10,11,12 --split calib1,calib2 --episodes 6 --out "$OUT/demos.h5"
 train() {  # name, tasks, extra args
   [[ -f $OUT/$1/model.pt ]] || rcnf-gym train --data "$OUT/demos.h5" --tasks "$2" --out "$OUT/$1" \
       --epochs "$EPOCHS" --resume --no-progress "${@:3}"
@@ -32,7 +32,7 @@ train rcnf_no_te_book 5 --ablation no_task_embedding &
 train rcnf_no_te_variants 5,10,11,12 --ablation no_task_embedding
 wait
 for t in book:5 variants:5,10,11,12; do
-  [[ -f $OUT/faildetect_${t%%:*}/model.pt ]] || rcnf-gym train-baseline --kind faildetect --data "$OUT/demos.h5" \
+  [[ -f $OUT/faildetect_${t%%:*}/model.pt ]] || rcnf-gym train --kind faildetect --data "$OUT/demos.h5" \
       --tasks "${t#*:}" --out "$OUT/faildetect_${t%%:*}" --epochs "$FD_EPOCHS" --no-progress &
 done
 wait

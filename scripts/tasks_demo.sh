@@ -17,9 +17,9 @@ EPOCHS=${EPOCHS:-8}
 LONG_EPOCHS=${LONG_EPOCHS:-64}
 WORKERS=${WORKERS:-2}
 mkdir -p "$OUT"
-rcnf-gym collect --tasks all --splits train --episodes 8 --workers "$WORKERS" --out "$OUT/demos.h5"
-rcnf-gym collect --tasks all --splits val --episodes 2 --workers "$WORKERS" --out "$OUT/demos.h5"
-rcnf-gym collect --tasks all --splits calib1,calib2 --episodes 6 --workers "$WORKERS" --out "$OUT/demos.h5"
+rcnf-gym collect --tasks all --split train --episodes 8 --workers "$WORKERS" --out "$OUT/demos.h5"
+rcnf-gym collect --tasks all --split val --episodes 2 --workers "$WORKERS" --out "$OUT/demos.h5"
+rcnf-gym collect --tasks all --split calib1,calib2 --episodes 6 --workers "$WORKERS" --out "$OUT/demos.h5"
 rcnf-gym build-benchmark --tasks all --episodes 2 --workers "$WORKERS" --out "$OUT/benchmark.h5"
 train() {  # out, tasks, epochs
   [[ -f $1/model.pt ]] || rcnf-gym train --data "$OUT/demos.h5" --tasks "$2" --out "$1" \
@@ -38,7 +38,7 @@ rcnf-gym combine --detectors "$OUT"/per_task_long/task{0..9} --out "$OUT/rcnf_pe
 # tasks 0, 4, 5 from the shared long model, the others from the 8-epoch per-task models
 rcnf-gym combine --detectors "$OUT/shared3_long" "$OUT"/per_task/task{1,2,3,6,7,8,9} --out "$OUT/rcnf_shared3_long"
 for k in mahalanobis knn; do
-  [[ -f $OUT/$k/model.pt ]] || rcnf-gym train-baseline --kind "$k" --data "$OUT/demos.h5" --tasks all --out "$OUT/$k"
+  [[ -f $OUT/$k/model.pt ]] || rcnf-gym train --kind "$k" --data "$OUT/demos.h5" --tasks all --out "$OUT/$k"
 done
 rcnf-gym evaluate --benchmark "$OUT/benchmark.h5" --out "$OUT/eval" --detectors "$OUT/rcnf_shared" \
     "$OUT/rcnf_per_task" "$OUT/rcnf_shared3_long" "$OUT/rcnf_per_task_long" "$OUT/mahalanobis" "$OUT/knn"

@@ -35,10 +35,10 @@ train() {  # name, extra args
 train rcnf_variants &
 train rcnf_no_te_variants --ablation no_task_embedding
 wait
-[[ -f $OUT/faildetect_variants/model.pt ]] || rcnf-gym train-baseline --kind faildetect --data "$DEMOS" \
+[[ -f $OUT/faildetect_variants/model.pt ]] || rcnf-gym train --kind faildetect --data "$DEMOS" \
     --tasks "$TASKS" --out "$OUT/faildetect_variants" --stride "$FD_STRIDE" --epochs "$FD_EPOCHS" \
     --device "$DEVICE" --no-progress
-rcnf-gym calibrate --model "$OUT/faildetect_variants/model.pt" --data "$DEMOS"
+rcnf-gym calibrate --detector "$OUT/faildetect_variants/model.pt" --data "$DEMOS"
 extra=()
 for d in runs/rcnf_per_task_h64 runs/mahalanobis runs/knn; do [[ -f $d/model.pt ]] && extra+=("$d"); done
 rcnf-gym evaluate --benchmark "$WRONG" --out "$OUT/eval" --workers "$WORKERS" --detectors \

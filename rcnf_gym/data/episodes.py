@@ -202,3 +202,85 @@ def write_episode_file(
         if tmp.exists():
             tmp.unlink()
     return count
+
+
+DEMONSTRATIONS = "demonstrations"
+"""The ``kind`` of :func:`check_append_compatible` for a file of expert demonstrations (no
+``benchmark`` attribute); a benchmark file's kind is its ``benchmark`` attribute."""
+
+
+def check_append_compatible(
+    path: str | Path,
+    *,
+    kind: str = DEMONSTRATIONS,
+    split: str | None = None,
+    suite: str | None = None,
+    num_points: int | None = None,
+    point_source: str | None = None,
+) -> None:
+    """Refuse, before any work, to add episodes to an existing file that holds another kind of
+    episode: demonstrations vs. a benchmark (or another benchmark), another benchmark split, another
+    suite (a ``paper`` file may grow into ``extended``: its episodes are a subset), another number of
+    points a frame or another point source. Nothing to check where ``path`` does not exist yet;
+    ``None`` leaves an attribute unchecked. Raises :class:`~rcnf_gym.errors.WrongFileKindError`.
+
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "demos.h5"
+    >>> _ = write_episode_file(path, [], {"num_points": 64, "point_source": "geometry"})
+    >>> check_append_compatible(path, num_points=64, point_source="geometry")  # fine
+    >>> check_append_compatible(path, num_points=32)
+    Traceback (most recent call last):
+    ...
+    rcnf_gym.errors.WrongFileKindError: ...demos.h5: it holds episodes of 64 points a frame, expected 32...
+    >>> check_append_compatible(path, kind="LIBERO-Anomaly-10")
+    Traceback (most recent call last):
+    ...
+    rcnf_gym.errors.WrongFileKindError: ...demos.h5: it holds demonstrations, expected 'LIBERO-Anomaly-10' episodes...
+    """
+    import h5py
+
+    from rcnf_gym.errors import CorruptFileError, WrongFileKindError
+
+    path = Path(path)
+    if not path.exists():
+        return
+    if not path.is_file():
+        return  # an output that is a folder is refused by the output check, with its own message
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: _plain(v) for k, v in f.attrs.items()}
+    except OSError as err:
+        raise CorruptFileError(
+            path,
+            f"not a readable HDF5 file (truncated or corrupt?), so episodes cannot be added to it: {err}",
+        ) from err
+    other = "; write to another file (--out)"
+    if attrs.get("kind", FILE_KIND) != FILE_KIND:
+        raise WrongFileKindError(
+            path, f"an HDF5 file of kind {attrs['kind']!r}", f"an rcnf-gym episode file{other}"
+        )
+    found_kind = str(attrs.get("benchmark", DEMONSTRATIONS))
+    if found_kind != kind:
+        found = DEMONSTRATIONS if found_kind == DEMONSTRATIONS else f"{found_kind!r} episodes"
+        wanted = DEMONSTRATIONS if kind == DEMONSTRATIONS else f"{kind!r} episodes"
+        raise WrongFileKindError(path, f"it holds {found}", f"{wanted}{other}")
+    if split is not None and found_kind != DEMONSTRATIONS:
+        found_split = str(attrs.get("benchmark_split", "test"))  # older files: test
+        if found_split != split:
+            raise WrongFileKindError(
+                path, f"it holds the {found_split!r} split's episodes", f"the {split!r} split's{other}"
+            )
+    if suite is not None and found_kind != DEMONSTRATIONS:
+        found_suite = str(attrs.get("benchmark_suite", "paper"))
+        if found_suite != suite and not (found_suite == "paper" and suite == "extended"):
+            raise WrongFileKindError(
+                path, f"it holds the {found_suite!r} suite's episodes", f"the {suite!r} suite's{other}"
+            )
+    if num_points is not None and "num_points" in attrs and int(attrs["num_points"]) != int(num_points):
+        raise WrongFileKindError(
+            path, f"it holds episodes of {attrs['num_points']} points a frame", f"{num_points}{other}"
+        )
+    if point_source is not None and "point_source" in attrs and str(attrs["point_source"]) != point_source:
+        raise WrongFileKindError(
+            path, f"it holds points from {attrs['point_source']!r}", f"points from {point_source!r}{other}"
+        )

@@ -40,6 +40,73 @@ def detector_name(path: str | Path) -> str:
     return ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
 
 
+def detector_names(paths: Sequence[str | Path]) -> list[str]:
+    """The table name of each detector (:func:`detector_name`), refusing two detectors that would go
+    by one name: the second's rows, plots and cached scores would replace the first's.
+
+    >>> detector_names(["runs/rcnf", "runs/maha/model.pt", "other/knn.pt"])
+    ['rcnf', 'maha', 'knn']
+    >>> detector_names(["runs/maha", "other/maha"])
+    Traceback (most recent call last):
+    ...
+    rcnf_gym.errors.ConflictingOptionsError: --detectors: 'runs/maha' and 'other/maha' would both be named 'maha' in the tables...
+    """
+    from rcnf_gym.errors import ConflictingOptionsError
+
+    seen: dict[str, str | Path] = {}
+    names = []
+    for path in paths:
+        name = detector_name(path)
+        if name in seen:
+            first = seen[name]
+            if checkpoint_path(first).resolve() == checkpoint_path(path).resolve():
+                raise ConflictingOptionsError(
+                    f"--detectors: {str(path)!r} is given twice; expected each once"
+                )
+            raise ConflictingOptionsError(
+                f"--detectors: {str(first)!r} and {str(path)!r} would both be named {name!r} in the tables "
+                f"and the score cache; expected distinct names: rename one run folder, or pass a checkpoint "
+                f"file of its own name (e.g. copy {checkpoint_path(path).as_posix()} to "
+                f"{checkpoint_path(path).parent.parent.as_posix()}/{name}_2.pt)"
+            )
+        seen[name] = path
+        names.append(name)
+    return names
+
+
+def check_benchmark(path: str | Path) -> dict[str, dict]:
+    """The episode index of a benchmark file, refusing a file with no anomalous episode (a
+    demonstrations file, or normals only): its tables would hold nothing but dashes."""
+    from rcnf_gym.data.episodes import episode_index, file_attrs
+    from rcnf_gym.errors import WrongFileKindError
+
+    index = episode_index(path)
+    if not any(attrs.get("anomaly_type") for attrs in index.values()):
+        what = "a demonstrations file" if "benchmark" not in file_attrs(path) else "a benchmark file"
+        raise WrongFileKindError(
+            path,
+            f"{what} with no anomalous episode among its {len(index)}",
+            "a benchmark with anomalous episodes (`rcnf-gym build-benchmark`) for --benchmark",
+        )
+    return index
+
+
+def check_detectors(paths: Sequence[str | Path], calibrated: bool = True) -> list[str]:
+    """Check before any scoring that each detector exists, is a readable checkpoint and (with
+    ``calibrated``) has thresholds, and that their names are distinct; returns the names."""
+    from rcnf_gym.detectors.base import read_checkpoint
+    from rcnf_gym.errors import MissingFileError, NotCalibratedError
+
+    names = detector_names(paths)
+    for path in paths:
+        ckpt = checkpoint_path(path)
+        if not ckpt.is_file():
+            raise MissingFileError(ckpt, "a trained detector: a run folder with model.pt, or a .pt file")
+        if calibrated and not read_checkpoint(ckpt).get("thresholds"):
+            raise NotCalibratedError(ckpt, f"run `rcnf-gym calibrate --detector {path} --data DEMOS.h5`")
+    return names
+
+
 def is_rcnf(detector) -> bool:
     """Whether a detector is an RC-NF variant (they make up the Table 2 ablation layout)."""
     return (
@@ -133,12 +200,15 @@ def evaluate(
 
     from rcnf_gym.data.episodes import episode_index
     from rcnf_gym.detectors import load
+    from rcnf_gym.errors import check_output
     from rcnf_gym.eval.offline import distributed_scores
 
+    names = check_detectors(detectors)  # before any work: each is there, calibrated, named once
+    check_benchmark(benchmark)
+    check_output(out_dir, directory=True)
     cache_dir = Path(out_dir) / "scores" if cache == "default" else (None if cache is None else Path(cache))
     scored, warmups, ablations = {}, {}, []
-    for path in detectors:  # one detector in memory at a time
-        name = detector_name(path)
+    for path, name in zip(detectors, names, strict=True):  # one detector in memory at a time
         detector = load(checkpoint_path(path))
         fingerprint = scoring_fingerprint(detector, benchmark)
         cached = load_entry(cache_dir, name, fingerprint)

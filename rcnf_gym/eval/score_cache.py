@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -68,8 +69,16 @@ def load_entry(cache: Path | None, name: str, fingerprint: str) -> dict[str, np.
     found = sorted(cache.glob(wanted)) if name == "*" else [cache / wanted]
     if not found or not found[0].is_file():
         return None
-    with np.load(found[0]) as data:
-        return {k: data[k] for k in data.files}
+    try:
+        with np.load(found[0]) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:  # a write cut short by hand
+        from rcnf_gym.errors import CorruptFileError
+
+        raise CorruptFileError(
+            found[0],
+            f"a truncated or corrupt score cache entry ({type(err).__name__}); delete it to score again",
+        ) from err
 
 
 def save_entry(cache: Path, name: str, fingerprint: str, scores: Mapping[str, np.ndarray]) -> None:

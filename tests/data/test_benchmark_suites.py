@@ -45,13 +45,16 @@ def test_named_anomalies_run_where_they_apply_with_as_many_normals():
 
 
 def test_a_file_of_one_suite_refuses_another_but_a_paper_file_grows_into_the_extended(tmp_path):
-    from rcnf_gym.cli import _check_benchmark_file
+    from rcnf_gym.data.episodes import check_append_compatible
+    from rcnf_gym.errors import WrongFileKindError
 
     out = tmp_path / "bench.h5"
     with h5py.File(out, "w") as f:
         f.attrs["benchmark"], f.attrs["benchmark_suite"] = "LIBERO-Anomaly-10", "extended"
-    with pytest.raises(SystemExit, match="holds the 'extended' suite's episodes, not 'paper'"):
-        _check_benchmark_file(str(out), "test", "LIBERO-Anomaly-10", "paper")
+    with pytest.raises(
+        WrongFileKindError, match="holds the 'extended' suite's episodes, expected the 'paper'"
+    ):
+        check_append_compatible(out, kind="LIBERO-Anomaly-10", split="test", suite="paper")
     with h5py.File(out, "a") as f:
         f.attrs["benchmark_suite"] = "paper"
-    _check_benchmark_file(str(out), "test", "LIBERO-Anomaly-10", "extended")  # no error
+    check_append_compatible(out, kind="LIBERO-Anomaly-10", split="test", suite="extended")  # no error

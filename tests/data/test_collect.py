@@ -178,11 +178,14 @@ def test_build_benchmark_will_not_mix_splits_in_one_file(tmp_path):
     import h5py
 
     from rcnf_gym.cli import main
+    from rcnf_gym.errors import WrongFileKindError
 
     out = tmp_path / "bench.h5"
     with h5py.File(out, "w") as f:
         f.attrs["benchmark"] = "LIBERO-Anomaly-10"  # no benchmark_split: a file from before the option
-    with pytest.raises(SystemExit, match="holds the 'test' split.*--split 'val'"):
+    with pytest.raises(
+        WrongFileKindError, match="holds the 'test' split's episodes, expected the 'val' split's"
+    ):
         main(["build-benchmark", "--split", "val", "--tasks", "5", "--episodes", "1", "--out", str(out)])
 
 

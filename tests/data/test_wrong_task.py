@@ -86,11 +86,12 @@ def test_a_wrong_task_rollout_parts_at_transport_and_puts_the_book_in_the_wrong_
 
 def test_build_benchmark_keeps_wrong_task_rollouts_out_of_the_benchmark_file(tmp_path):
     from rcnf_gym.cli import main
+    from rcnf_gym.errors import ConflictingOptionsError, WrongFileKindError
 
     out = tmp_path / "bench.h5"
     with h5py.File(out, "w") as f:
         f.attrs["benchmark"] = "LIBERO-Anomaly-10"
-    with pytest.raises(SystemExit, match="holds 'LIBERO-Anomaly-10' episodes, not .*wrong-task"):
+    with pytest.raises(WrongFileKindError, match="holds 'LIBERO-Anomaly-10' episodes, expected .*wrong-task"):
         main(["build-benchmark", "--wrong-task", "--episodes", "1", "--out", str(out)])
-    with pytest.raises(SystemExit, match="book task .5. only.*'3'"):
+    with pytest.raises(ConflictingOptionsError, match="book task .5. only.*'3'"):
         main(["build-benchmark", "--wrong-task", "--tasks", "3", "--out", str(tmp_path / "w.h5")])

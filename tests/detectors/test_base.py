@@ -153,7 +153,7 @@ def test_threshold_needs_calibration():
 
 def test_importing_the_package_does_not_import_torch():
     code = (
-        "import sys, rcnf_gym, rcnf_gym.detectors, rcnf_gym.detectors.rcnf, rcnf_gym.detectors.rcnf.cli, "
+        "import sys, rcnf_gym, rcnf_gym.detectors, rcnf_gym.detectors.rcnf, rcnf_gym.cli, "
         "rcnf_gym.data.windows; assert 'torch' not in sys.modules, 'torch was imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)

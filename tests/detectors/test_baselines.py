@@ -1,8 +1,7 @@
-"""Mahalanobis and k-NN baselines, and the ``train-baseline`` command for all three kinds."""
+"""Mahalanobis and k-NN baselines, and ``train --kind`` (and its deprecated alias ``train-baseline``) for all three kinds."""
 
 from __future__ import annotations
 
-import argparse
 import subprocess
 import sys
 import types
@@ -12,9 +11,10 @@ import pytest
 from sklearn.covariance import LedoitWolf
 from sklearn.metrics import roc_auc_score
 
+from rcnf_gym.cli import build_parser
 from rcnf_gym.detectors import CheckpointError, load
-from rcnf_gym.detectors.baseline_cli import add_train_baseline_parser
 from rcnf_gym.detectors.baselines import KNNDetector, MahalanobisDetector, window_features
+from rcnf_gym.errors import MissingFileError
 
 KINDS = [MahalanobisDetector, KNNDetector]
 
@@ -163,7 +163,7 @@ def test_knn_by_hand_and_subsample(splits):
 
 def test_light_imports():
     code = (
-        "import sys, rcnf_gym.detectors, rcnf_gym.detectors.baselines, rcnf_gym.detectors.baseline_cli\n"
+        "import sys, rcnf_gym.detectors, rcnf_gym.detectors.baselines, rcnf_gym.detectors.training\n"
         "import rcnf_gym.detectors.faildetect.band, rcnf_gym.detectors.faildetect.config\n"
         "print(sorted(m for m in ('torch', 'sklearn') if m in sys.modules))"
     )
@@ -202,12 +202,12 @@ def demos(monkeypatch, splits, tmp_path):
 @pytest.mark.parametrize("kind", ["faildetect", "mahalanobis", "knn"])
 def test_train_baseline_command(kind, demos, tmp_path, capsys, one_thread):
     data, calls = demos
-    parser = argparse.ArgumentParser(prog="rcnf-gym")
-    add_train_baseline_parser(parser.add_subparsers())
+    parser = build_parser()
     out = tmp_path / kind
-    argv = ["train-baseline", "--kind", kind, "--data", str(data), "--out", str(out), "--window", "6",
-            "--epochs", "1", "--batch-size", "64", "--down-dims", "8", "16", "--task-dim", "2",
+    argv = ["train", "--kind", kind, "--data", str(data), "--out", str(out), "--window", "6",
             "--no-progress", "--alpha", "0.25"]  # fmt: skip
+    if kind == "faildetect":  # its own flags; another kind refuses them
+        argv += ["--epochs", "1", "--batch-size", "64", "--down-dims", "8", "16", "--task-dim", "2"]
     args = parser.parse_args(argv)
     assert args.func(args) == 0
     assert calls == [(str(data), 6, 1, None)]
@@ -219,7 +219,7 @@ def test_train_baseline_command(kind, demos, tmp_path, capsys, one_thread):
     if kind == "faildetect":
         assert det.config.down_dims == (8, 16) and (out / "history.json").is_file()
         assert det.threshold_at("task_up", 9) <= det.threshold("task_up")
-    with pytest.raises(SystemExit, match="no demonstrations file at"):
+    with pytest.raises(MissingFileError, match="none.h5: no such file; expected a demonstrations file"):
         args.data = tmp_path / "none.h5"
         args.func(args)
 
@@ -228,7 +228,7 @@ def test_train_baseline_command(kind, demos, tmp_path, capsys, one_thread):
     "name",
     [
         "rcnf_gym.detectors.baselines",
-        "rcnf_gym.detectors.baseline_cli",
+        "rcnf_gym.detectors.training",
         "rcnf_gym.detectors.faildetect.band",
         "rcnf_gym.detectors.faildetect.config",
         "rcnf_gym.detectors.faildetect.unet",

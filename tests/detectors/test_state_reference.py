@@ -111,7 +111,7 @@ def test_calibration_windows_are_judged_against_the_other_episodes():
 
 
 def test_checkpoint_round_trip_and_the_reference_command(make_toy_episodes, tmp_path, monkeypatch):
-    from rcnf_gym.detectors.rcnf import cli as rcnf_cli
+    from rcnf_gym.detectors import training
 
     angles = {"task_right": 0.0, "task_up": np.pi / 2}
     train = ArrayWindowDataset.from_episodes(make_toy_episodes(angles, 3, 16, 8, 0), window=6)
@@ -139,7 +139,7 @@ def test_checkpoint_round_trip_and_the_reference_command(make_toy_episodes, tmp_
         seen.update(window=window, pad_start=pad_start, tasks=tasks)
         return {"calib1": calib1, "calib2": calib2}
 
-    monkeypatch.setattr(rcnf_cli, "_splits", fake_splits)
+    monkeypatch.setattr(training, "open_splits", fake_splits)
     args = [
         "reference",
         "--detector",

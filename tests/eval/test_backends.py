@@ -131,8 +131,9 @@ def test_cli_evaluate_backend_flags(monkeypatch, tmp_path, capsys):
     assert main([*argv, "--backend", "local", "--workers", "2", "--chunk-size", "5"]) == 0
     assert isinstance(seen["backend"], LocalBackend) and seen["backend"].workers == 2
     assert seen["chunk_size"] == 5 and seen["backend"]._pool is None  # closed after the run
-    assert main(argv) == 0 and seen["backend"].in_process  # the default: this process
-    with pytest.raises(ValueError, match="address='auto' is for the ray backend"):
+    assert main(argv) == 0 and seen["backend"].workers == 2  # the default of every --workers
+    assert main([*argv, "--workers", "1"]) == 0 and seen["backend"].in_process  # 1: this process
+    with pytest.raises(ValueError, match="--ray-address applies with --backend ray only"):
         main([*argv, "--ray-address", "auto"])
 
 

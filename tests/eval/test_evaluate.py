@@ -117,6 +117,8 @@ def test_a_per_task_combination_scores_only_its_new_members_episodes(tmp_path, m
 
     bench = tmp_path / "bench.h5"
     episodes = [(f"{task}_{k}", fake_episode(30, task=task, seed=k)) for task in ("A", "B") for k in range(3)]
+    episodes[0][1]["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)  # a benchmark has anomalies
+    episodes[0][1]["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
     write_episode_file(bench, episodes, {"benchmark": "LIBERO-Anomaly-10"})
 
     def member(task, seed):

@@ -259,6 +259,7 @@ def test_cli_evaluate_live_wrong_task_runs_the_wrong_task_jobs(monkeypatch, tmp_
     import rcnf_gym.eval.live as live
     from rcnf_gym.cli import main
     from rcnf_gym.data.wrong_task import wrong_task_jobs
+    from rcnf_gym.errors import ConflictingOptionsError
 
     seen = {}
 
@@ -272,5 +273,5 @@ def test_cli_evaluate_live_wrong_task_runs_the_wrong_task_jobs(monkeypatch, tmp_
     argv = ["evaluate", "--live", "--wrong-task", "--episodes", "2", "--split", "val"]
     assert main([*argv, "--detectors", "runs/a", "--out", str(tmp_path)]) == 0
     assert seen["jobs"] == wrong_task_jobs(2, split="val") and seen["split"] == "val"
-    with pytest.raises(SystemExit, match="book task .5. only.*'3'"):
+    with pytest.raises(ConflictingOptionsError, match="book task .5. only.*'3'"):
         main([*argv, "--tasks", "3", "--detectors", "runs/a", "--out", str(tmp_path)])

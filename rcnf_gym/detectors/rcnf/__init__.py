@@ -1,7 +1,7 @@
 """RC-NF: the robot-conditioned normalizing flow (paper Sec. 3), its trainer and its detector.
 
 Names load lazily (``from rcnf_gym.detectors.rcnf import RCNFDetector`` imports torch then), so that
-``rcnf_gym.detectors.rcnf.cli`` can be imported by the command line without torch.
+``rcnf_gym.detectors.rcnf.config`` can be imported by the command line without torch.
 """
 
 from __future__ import annotations

@@ -1,25 +1,22 @@
-"""``train`` and ``calibrate`` subcommands, with a stand-in for rcnf_gym.data.demos."""
+"""``train`` (every kind), ``calibrate``, ``reference``, ``combine`` and the ``train-baseline``
+alias, with a stand-in for rcnf_gym.data.demos where the data does not matter."""
 
 from __future__ import annotations
 
-import argparse
 import sys
 import types
 
 import numpy as np
 import pytest
 
+from rcnf_gym.cli import build_parser
 from rcnf_gym.detectors import load
-from rcnf_gym.detectors.rcnf.cli import add_calibrate_parser, add_train_parser
+from rcnf_gym.errors import MissingFileError
 
 
 @pytest.fixture
 def parser():
-    p = argparse.ArgumentParser(prog="rcnf-gym")
-    sub = p.add_subparsers()
-    add_train_parser(sub)
-    add_calibrate_parser(sub)
-    return p
+    return build_parser()
 
 
 @pytest.fixture
@@ -58,7 +55,7 @@ def test_train_then_calibrate(parser, demos, tmp_path, capsys):
     assert set(det.thresholds) == {"task_right", "task_up"} and det.calibration["alpha"] == 0.05
     assert "thresholds (alpha=0.05, per episode, both splits" in capsys.readouterr().out
 
-    args = parser.parse_args(["calibrate", "--model", str(out / "model.pt"), "--data", str(data), "--alpha", "0.2",
+    args = parser.parse_args(["calibrate", "--detector", str(out), "--data", str(data), "--alpha", "0.2",
                               "--out", str(tmp_path / "cal.pt"), "--stride", "2"])  # fmt: skip
     assert args.func(args) == 0
     assert calls[-1] == (str(data), 6, 2, ["task_right", "task_up"])  # window and tasks: the model's
@@ -67,7 +64,7 @@ def test_train_then_calibrate(parser, demos, tmp_path, capsys):
     for key in det.thresholds:
         assert recal.thresholds[key] <= det.thresholds[key]  # a lower quantile of the same scores
 
-    args = parser.parse_args(["calibrate", "--model", str(out / "model.pt"), "--data", str(data),
+    args = parser.parse_args(["calibrate", "--detector", str(out / "model.pt"), "--data", str(data),
                               "--out", str(tmp_path / "split.pt"), "--split-calibration"])  # fmt: skip
     assert args.func(args) == 0
     assert "per episode, calib2" in capsys.readouterr().out
@@ -81,7 +78,7 @@ def test_train_then_calibrate(parser, demos, tmp_path, capsys):
 def test_ablation_flag_and_missing_file(parser, demos, tmp_path):
     args = parser.parse_args(["train", "--data", str(tmp_path / "none.h5"), "--ablation", "no_robot_state"])
     assert args.ablation == "no_robot_state"
-    with pytest.raises(SystemExit, match="no demonstrations file at"):
+    with pytest.raises(MissingFileError, match="none.h5: no such file; expected a demonstrations file"):
         args.func(args)
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--data", "x.h5", "--ablation", "no_such_thing"])
@@ -166,8 +163,6 @@ def test_train_per_task_then_resume_and_calibrate(parser, monkeypatch, make_toy_
     with pytest.raises(ValueError, match=r"task_right.*hidden=16 \(saved: 8\)"):
         args.func(args)
 
-    args = parser.parse_args(
-        ["calibrate", "--model", str(out / "model.pt"), "--data", str(data), "--alpha", "0.3"]
-    )
+    args = parser.parse_args(["calibrate", "--detector", str(out), "--data", str(data), "--alpha", "0.3"])
     assert args.func(args) == 0
     assert calls[-1] == ["task_right", "task_up"] and load(out / "model.pt").calibration["alpha"] == 0.3

@@ -1,0 +1,186 @@
+"""``rcnf-gym evaluate``: every detector on the same benchmark episodes, side by side; offline from
+a benchmark file (``--benchmark``) or, with ``--live``, on rollouts run now. The flags of the other
+mode are refused, not ignored.
+
+>>> from rcnf_gym.cli import build_parser
+>>> args = build_parser().parse_args(["evaluate", "--detectors", "runs/rcnf", "runs/knn"])
+>>> args.benchmark, args.detectors, args.workers, args.live
+(None, ['runs/rcnf', 'runs/knn'], 2, False)
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from rcnf_gym.cli.common import (
+    add_progress,
+    add_workers,
+    output_dir,
+    positive_int,
+    refuse_unless,
+    set_flags,
+)
+from rcnf_gym.cli.data import DEFAULT_BENCHMARK, add_benchmark_choice_arguments
+
+LIVE_ONLY = (
+    "num_envs",
+    "tasks",
+    "episodes",
+    "split",
+    "suite",
+    "anomalies",
+    "wrong_task",
+    "max_steps",
+    "point_source",
+    "num_points",
+)
+OFFLINE_ONLY = ("benchmark", "chunk_size")
+LIVE_DEFAULTS = {"num_envs": 2, "tasks": "all", "episodes": 10, "split": "test", "max_steps": 520}
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """Score a benchmark file (or, with --live, live rollouts) with each detector; print and write
+    Table 1/2, per-episode stats, plots."""
+    from rcnf_gym.eval.backends import make_backend
+    from rcnf_gym.eval.evaluate import detector_names
+
+    refuse_unless(args.live, set_flags(args, LIVE_ONLY), "with --live")
+    refuse_unless(
+        not args.live, set_flags(args, OFFLINE_ONLY), "without --live (offline, from a benchmark file)"
+    )
+    refuse_unless(args.backend == "ray", set_flags(args, ["ray_address"]), "with --backend ray")
+    detector_names(args.detectors)  # two detectors of one name: refused before any work
+    output_dir(args.out)
+    if args.live:
+        for key, value in LIVE_DEFAULTS.items():
+            if getattr(args, key) is None:
+                setattr(args, key, value)
+        args.point_source = args.point_source or "geometry"
+        if args.num_points is None:
+            from rcnf_gym.data.windows import DEFAULT_NUM_POINTS
+
+            args.num_points = DEFAULT_NUM_POINTS
+        jobs = _live_jobs(args)
+    backend = make_backend(args.backend, workers=args.workers, address=args.ray_address)
+    with backend:
+        if args.live:
+            from rcnf_gym.eval.live import evaluate_live
+
+            evaluate_live(
+                args.detectors,
+                args.out,
+                jobs=jobs,
+                tasks=_tasks(args.tasks),
+                episodes=args.episodes,
+                split=args.split,
+                num_envs=args.num_envs,
+                max_steps=args.max_steps,
+                env_kwargs={"point_source": args.point_source, "num_points": args.num_points},
+                backend=backend,
+                unverified=args.include_unverified,
+                progress=not args.no_progress,
+            )
+        else:
+            import importlib
+
+            # the module (``rcnf_gym.eval.evaluate`` as an attribute is the function it exports)
+            evaluate_module = importlib.import_module("rcnf_gym.eval.evaluate")
+            kwargs = {"progress": False} if args.no_progress else {}
+            evaluate_module.evaluate(
+                args.benchmark or DEFAULT_BENCHMARK,
+                args.detectors,
+                args.out,
+                backend=backend,
+                chunk_size=args.chunk_size,
+                unverified=args.include_unverified,
+                **kwargs,
+            )
+    print((Path(args.out) / "results.md").read_text())
+    print(f"plots and results.json in {args.out}")
+    return 0
+
+
+def _tasks(spec: str) -> list[int]:
+    from rcnf_gym.cli.common import tasks_of
+
+    return tasks_of(spec)
+
+
+def _live_jobs(args: argparse.Namespace) -> list | None:
+    """The live jobs (``None``: evaluate_live's own, the paper suite's on ``--tasks``)."""
+    if not (args.wrong_task or args.suite not in (None, "paper") or args.anomalies):
+        return None
+    from rcnf_gym.cli.data import benchmark_jobs_of
+
+    return benchmark_jobs_of(args)[0]
+
+
+def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "evaluate",
+        help="5. detectors side by side on a benchmark: tables, plots",
+        description=run_evaluate.__doc__ + " Scores are cached in OUT/scores by each detector's weights.",
+    )
+    p.add_argument(
+        "--detectors",
+        nargs="+",
+        required=True,
+        help="trained detectors: run folders (with model.pt) or checkpoint files",
+    )
+    p.add_argument(
+        "--benchmark", default=None, help=f"benchmark file (default: {DEFAULT_BENCHMARK}); not with --live"
+    )
+    p.add_argument("--out", default="runs/eval", help="output folder (default: runs/eval)")
+    p.add_argument(
+        "--include-unverified",
+        action="store_true",
+        help="also count anomalous episodes whose anomaly's outcome check failed (left out by default)",
+    )
+    add_progress(p)
+    dist = p.add_argument_group(
+        "backend", "where scoring (offline) or the tasks' rollouts (--live) run; results are the same"
+    )
+    dist.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: worker processes here; ray: Ray tasks (pip install 'rcnf-gym[ray]') (default: local)",
+    )
+    add_workers(dist, "scoring or rollouts")
+    dist.add_argument(
+        "--ray-address",
+        default=None,
+        help="--backend ray: ray.init address: 'auto' (the cluster `ray start` runs), HOST:6379 or "
+        "ray://HOST:10001; default: a running local cluster, else a new local instance",
+    )
+    dist.add_argument(
+        "--chunk-size",
+        type=positive_int,
+        default=None,
+        help="offline: episodes per unit (default: ~4 units a worker)",
+    )
+    live = p.add_argument_group(
+        "live", "--live: roll the build-benchmark jobs out in a vector env instead of reading --benchmark"
+    )
+    live.add_argument("--live", action="store_true", help="evaluate on live rollouts (scripted experts)")
+    live.add_argument(
+        "--num-envs",
+        type=positive_int,
+        default=None,
+        help="sub-envs per task (AsyncVectorEnv, spawned) (default: 2)",
+    )
+    add_benchmark_choice_arguments(live, defaults=False)
+    live.add_argument(
+        "--max-steps", type=positive_int, default=None, help="actions per episode at most (default: 520)"
+    )
+    live.add_argument(
+        "--point-source",
+        choices=("geometry", "segmentation"),
+        default=None,
+        help="as collect (default: geometry)",
+    )
+    live.add_argument("--num-points", type=positive_int, default=None, help="as collect (default: 64)")
+    p.set_defaults(func=run_evaluate)
+    return p
