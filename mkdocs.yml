@@ -81,7 +81,11 @@ plugins:
             allow_inspection: false
             extensions:
               - docs/griffe_doctest.py:DoctestFence
-            docstring_style: sphinx
+            docstring_style: google
+            docstring_options:
+              # the docstrings document grouped parameters ("a / b: ...") and untyped ones
+              warn_unknown_params: false
+              warn_missing_types: false
             show_source: false
             show_root_heading: true
             show_submodules: false
