@@ -26,12 +26,13 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from rcnf_gym.constants import NUM_POINTS, WINDOW
 from rcnf_gym.monitoring import window_frames
 
 ROBOT_STATE_DIM = 16
 """joint pos 7 + gripper qpos 2 + eef pos 3 + eef quat 4 (xyzw)."""
-DEFAULT_WINDOW = 12
-DEFAULT_NUM_POINTS = 64
+DEFAULT_WINDOW = WINDOW  # one definition each, in rcnf_gym.constants
+DEFAULT_NUM_POINTS = NUM_POINTS
 
 
 @runtime_checkable

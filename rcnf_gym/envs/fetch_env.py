@@ -23,11 +23,11 @@ from __future__ import annotations
 from types import SimpleNamespace
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
+from rcnf_gym.constants import NUM_POINTS
+from rcnf_gym.envs.adapter import collision_geoms_of_body, eef_position, geom_ids
+from rcnf_gym.envs.base import RobotPointEnv
 from rcnf_gym.envs.camera import camera_transform
 from rcnf_gym.envs.checks import checked_action, checked_init_state_id
 from rcnf_gym.envs.model_snapshot import ModelSnapshot
@@ -53,7 +53,7 @@ FINGER_GEOMS = ("robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link")
 POS_SCALE = 0.05  # metres per unit action (Fetch's own)
 
 
-class FetchPickPlaceEnv(gym.Env):
+class FetchPickPlaceEnv(RobotPointEnv):
     """Fetch pick-and-place with point-set observations (see the module docstring).
 
     Args:
@@ -68,11 +68,12 @@ class FetchPickPlaceEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+    action_dim = 4
 
     def __init__(
         self,
         task: int | str = FETCH_TASK_INDEX,
-        num_points: int = 64,
+        num_points: int = NUM_POINTS,
         include_rgb: bool = False,
         camera_name: str = "external_camera_0",
         camera_height: int = 128,
@@ -92,26 +93,26 @@ class FetchPickPlaceEnv(gym.Env):
             )
         if point_source != "geometry":
             raise ValueError(f"point_source={point_source!r}; Fetch supports only 'geometry'")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")
-        if not isinstance(num_points, int | np.integer) or num_points < 2:
-            raise ValueError(f"num_points={num_points!r}; expected an int >= 2")
-        if horizon is not None and (not isinstance(horizon, int | np.integer) or horizon < 1):
-            raise ValueError(f"horizon={horizon!r}; expected a positive int or None")
-        if not isinstance(settle_steps, int | np.integer) or settle_steps < 0:
-            raise ValueError(f"settle_steps={settle_steps!r}; expected an int >= 0")
+        self.check_common(num_points, 2, camera_height, camera_width, render_mode, horizon, settle_steps)
+        self._set_common(
+            include_rgb,
+            camera_name,
+            camera_height,
+            camera_width,
+            render_mode,
+            horizon,
+            terminate_on_success,
+            settle_steps,
+        )
+        self._closed = True  # until the scene exists
+        self._renderer = None
+        if include_rgb or render_mode is not None:  # it will render: fail now, not at the first frame
+            self._gl_context(lambda: None)
         self.fetch = MujocoFetchPickAndPlaceEnv(reward_type="sparse")
+        self._closed = False
         self.model, self.data = self.fetch.model, self.fetch.data
         self.handles = SimpleNamespace(model=self.model, data=self.data)
         self.snapshot = ModelSnapshot(self.model)
-        self.camera_name, self.camera_height, self.camera_width = (
-            camera_name,
-            int(camera_height),
-            int(camera_width),
-        )
-        self.include_rgb, self.render_mode = bool(include_rgb), render_mode
-        self.horizon = None if horizon is None else int(horizon)
-        self.terminate_on_success, self.settle_steps = bool(terminate_on_success), int(settle_steps)
         self.num_points = int(num_points)
         self._build_points()
         self._arm_qpos = np.array(
@@ -120,19 +121,7 @@ class FetchPickPlaceEnv(gym.Env):
         self._grip_site = self._site("robot0:grip")
         self._object_body = self._body("object0")
         self._fingers = geom_ids(self.model, FINGER_GEOMS)
-        self._renderer = None
-
-        self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
-        obs_spaces: dict[str, spaces.Space] = {
-            "robot_state": spaces.Box(-np.inf, np.inf, (ROBOT_STATE_DIM,), np.float32),
-            "points": spaces.Box(-1.0, 1.0, (self.num_points, 2), np.float32),
-        }
-        if self.include_rgb:
-            obs_spaces["rgb"] = spaces.Box(0, 255, (self.camera_height, self.camera_width, 3), np.uint8)
-        self.observation_space = spaces.Dict(obs_spaces)
-        self.init_state_id = -1
-        self.elapsed_steps = 0
-        self._closed = False
+        self._build_spaces()
 
     # ------------------------------------------------------------------ set-up
     def _joint(self, name: str) -> int:
@@ -178,24 +167,10 @@ class FetchPickPlaceEnv(gym.Env):
         )
         for _ in range(self.settle_steps):
             self._step_fetch(np.array([0, 0, 0, 1.0]))
-        self.elapsed_steps = 0
-        obs, clipped = self._observe()
-        return obs, self._info(self._success(), clipped)
+        return self._first_observation(self._success())
 
-    def step(self, action):
-        self._check_open()
-        success = self._step_fetch(checked_action(action, 4, "Fetch's (dx, dy, dz, gripper)"))
-        self.elapsed_steps += 1
-        obs, clipped = self._observe()
-        terminated = success and self.terminate_on_success
-        truncated = self.horizon is not None and self.elapsed_steps >= self.horizon
-        return obs, float(success), terminated, truncated, self._info(success, clipped)
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        self._check_open()
-        return self.render_camera()
+    def _apply(self, action) -> bool:
+        return self._step_fetch(checked_action(action, 4, "Fetch's (dx, dy, dz, gripper)"))
 
     def close(self) -> None:
         if not getattr(self, "_closed", True):
@@ -206,10 +181,6 @@ class FetchPickPlaceEnv(gym.Env):
         self._closed = True
 
     # ------------------------------------------------------------------ the adapter (RobotSceneAdapter)
-    @property
-    def mj_model(self):
-        return self.model
-
     @property
     def mj_data(self):
         return self.data
@@ -273,7 +244,9 @@ class FetchPickPlaceEnv(gym.Env):
         import mujoco
 
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.camera_height, self.camera_width)
+            self._renderer = self._gl_context(
+                lambda: mujoco.Renderer(self.model, self.camera_height, self.camera_width)
+            )
         self.fetch._render_callback()
         self._renderer.update_scene(self.data, camera=self.camera_name)
         return self._renderer.render().copy()
@@ -309,33 +282,17 @@ class FetchPickPlaceEnv(gym.Env):
         cube = self.data.xpos[self._object_body]
         return bool(np.linalg.norm(cube - self.goal) < self.fetch.distance_threshold)
 
-    def _observe(self) -> tuple[dict[str, np.ndarray], int]:
+    def _points(self) -> tuple[np.ndarray, dict[str, Any]]:
+        """The cube's grid and the virtual target's, half the points each."""
         cube, cube_info = self.cube_points(self.handles)
         target, target_clipped = project_to_image(
             self.goal + self.target_local, self.cube_points.transform, self.camera_height, self.camera_width
         )
-        obs = {"robot_state": self.robot_state(), "points": np.concatenate([cube, target])}
-        if not np.all(np.isfinite(obs["robot_state"])):
-            raise RuntimeError(f"simulation produced a non-finite robot state {obs['robot_state'].tolist()}")
-        if self.include_rgb:
-            obs["rgb"] = self.render_camera()
-        return obs, cube_info["points_clipped"] + target_clipped
-
-    def _info(self, success: bool, clipped: int) -> dict[str, Any]:
-        threshold = float(self.fetch.distance_threshold)
-        return {
-            "task_index": self.spec_task.index,
-            "task_name": self.spec_task.name,
-            "task_prompt": self.spec_task.prompt,
-            "init_state_id": self.init_state_id,
-            "is_success": bool(success),
-            "object_poses": self.object_poses(),
-            "articulations": {},
-            "regions": {"target": np.array([*self.goal, threshold, threshold, threshold])},
-            "points_clipped": int(clipped),
-            "points_visible": np.ones(2, dtype=bool),
+        return np.concatenate([cube, target]), {
+            "points_clipped": cube_info["points_clipped"] + target_clipped
         }
 
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("FetchPickPlaceEnv is closed; make a new one")
+    def region_boxes(self) -> dict[str, np.ndarray]:
+        """The goal as a box of Fetch's success distance around it."""
+        threshold = float(self.fetch.distance_threshold)
+        return {"target": np.array([*self.goal, threshold, threshold, threshold])}

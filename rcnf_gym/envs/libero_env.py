@@ -14,11 +14,11 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
+from rcnf_gym.constants import HORIZON, NUM_POINTS
 from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
+from rcnf_gym.envs.base import RobotPointEnv
 from rcnf_gym.envs.checks import checked_action, checked_init_state_id
 from rcnf_gym.envs.libero_scene import (
     ModelSnapshot,
@@ -38,11 +38,13 @@ FINGER_GEOMS = (
 )
 
 ROBOT_STATE_KEYS = ("robot0_joint_pos", "robot0_gripper_qpos", "robot0_eef_pos", "robot0_eef_quat")
+__all__ = ["FINGER_GEOMS", "NOOP_ACTION", "POINT_SOURCES", "ROBOT_STATE_DIM", "ROBOT_STATE_KEYS", "LiberoEnv"]
+
 POINT_SOURCES = ("geometry", "segmentation")
 NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)  # hold the pose, gripper open
 
 
-class LiberoEnv(gym.Env):
+class LiberoEnv(RobotPointEnv):
     """A LIBERO-10 scene with OSC_POSE actions and point-set observations.
 
     Args:
@@ -60,18 +62,19 @@ class LiberoEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    action_dim = 7
 
     def __init__(
         self,
         task: int | str = 0,
         point_source: str = "geometry",
-        num_points: int = 64,
+        num_points: int = NUM_POINTS,
         include_rgb: bool = False,
         camera_name: str = "agentview",
         camera_height: int = 128,
         camera_width: int = 128,
         render_mode: str | None = None,
-        horizon: int | None = 520,
+        horizon: int | None = HORIZON,
         terminate_on_success: bool = True,
         settle_steps: int = 15,
     ) -> None:
@@ -80,51 +83,43 @@ class LiberoEnv(gym.Env):
             raise ValueError(f"task={task!r} is a {self.spec_task.family} task; LiberoEnv runs LIBERO tasks")
         if point_source not in POINT_SOURCES:
             raise ValueError(f"point_source={point_source!r}; expected one of {POINT_SOURCES}")
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")
-        if not isinstance(num_points, int | np.integer) or num_points < len(self.spec_task.objects):
-            raise ValueError(f"num_points={num_points!r}; expected an int >= {len(self.spec_task.objects)}")
-        for name, value in (("camera_height", camera_height), ("camera_width", camera_width)):
-            if not isinstance(value, int | np.integer) or value < 8:
-                raise ValueError(f"{name}={value!r}; expected an int >= 8")
-        if horizon is not None and (not isinstance(horizon, int | np.integer) or horizon < 1):
-            raise ValueError(f"horizon={horizon!r}; expected a positive int or None")
-        if not isinstance(settle_steps, int | np.integer) or settle_steps < 0:
-            raise ValueError(f"settle_steps={settle_steps!r}; expected an int >= 0")
-        self.point_source_name = point_source
-        self.include_rgb = bool(include_rgb)
-        self.camera_name, self.camera_height, self.camera_width = (
-            camera_name,
-            int(camera_height),
-            int(camera_width),
+        self.check_common(
+            num_points,
+            len(self.spec_task.objects),
+            camera_height,
+            camera_width,
+            render_mode,
+            horizon,
+            settle_steps,
         )
-        self.render_mode = render_mode
-        self.horizon = None if horizon is None else int(horizon)
-        self.terminate_on_success = bool(terminate_on_success)
-        self.settle_steps = int(settle_steps)
+        self.point_source_name = point_source
+        self._set_common(
+            include_rgb,
+            camera_name,
+            camera_height,
+            camera_width,
+            render_mode,
+            horizon,
+            terminate_on_success,
+            settle_steps,
+        )
+        self.libero = None
 
         prepare_environment()
         offscreen = include_rgb or render_mode is not None or point_source == "segmentation"
         self.init_states = load_init_states(self.spec_task)
-        self.libero = make_raw_env(self.spec_task, offscreen, self.camera_height, self.camera_width)
+        # robosuite builds an offscreen EGL context whatever ``offscreen`` says: guard it against a fork
+        self.libero = self._gl_context(
+            lambda: make_raw_env(self.spec_task, offscreen, self.camera_height, self.camera_width)
+        )
         self.sim = self.libero.sim
         self.model = self.sim.model._model
         self.snapshot = ModelSnapshot(self.model)
         self._build_point_source(int(num_points))
         self._init_privileged_handles()
 
-        self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
-        obs_spaces: dict[str, spaces.Space] = {
-            "robot_state": spaces.Box(-np.inf, np.inf, (ROBOT_STATE_DIM,), np.float32),
-            "points": spaces.Box(-1.0, 1.0, (self.num_points, 2), np.float32),
-        }
-        if self.include_rgb:
-            obs_spaces["rgb"] = spaces.Box(0, 255, (self.camera_height, self.camera_width, 3), np.uint8)
-        self.observation_space = spaces.Dict(obs_spaces)
-        self.init_state_id = -1
-        self.elapsed_steps = 0
+        self._build_spaces()
         self._raw_obs: dict[str, np.ndarray] = {}
-        self._closed = False
 
     # ------------------------------------------------------------------ set-up
     def _build_point_source(self, num_points: int) -> None:
@@ -185,26 +180,12 @@ class LiberoEnv(gym.Env):
             success = bool(self.libero.check_success())
         if hasattr(self.point_source, "reset"):
             self.point_source.reset()
-        self.elapsed_steps = 0
-        obs, point_info = self._observe()
-        return obs, self._info(bool(success), point_info)
+        return self._first_observation(bool(success))
 
-    def step(self, action):
-        self._check_open()
+    def _apply(self, action) -> bool:
         act = checked_action(action, 7, "OSC_POSE deltas (6) and gripper (1)")
         self._raw_obs, _, success, _ = self.libero.step(act)
-        self.elapsed_steps += 1
-        success = bool(success)
-        obs, point_info = self._observe()
-        terminated = success and self.terminate_on_success
-        truncated = self.horizon is not None and self.elapsed_steps >= self.horizon
-        return obs, float(success), terminated, truncated, self._info(success, point_info)
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode != "rgb_array":
-            return None
-        self._check_open()
-        return self.render_camera()
+        return bool(success)
 
     def close(self) -> None:
         if not getattr(self, "_closed", True) and getattr(self, "libero", None) is not None:
@@ -213,10 +194,6 @@ class LiberoEnv(gym.Env):
         self._closed = True
 
     # ------------------------------------------------------------------ the adapter (RobotSceneAdapter)
-    @property
-    def mj_model(self):
-        return self.model
-
     @property
     def mj_data(self):
         return self.sim.data._data
@@ -322,32 +299,5 @@ class LiberoEnv(gym.Env):
             if gripper is not None and hasattr(gripper, "current_action"):
                 gripper.current_action = np.zeros_like(gripper.current_action)
 
-    def _observe(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        points, point_info = self.point_source(self.sim)
-        obs = {"robot_state": self.robot_state(), "points": points}
-        if not np.all(np.isfinite(obs["robot_state"])):
-            raise RuntimeError(f"simulation produced a non-finite robot state {obs['robot_state'].tolist()}")
-        if self.include_rgb:
-            obs["rgb"] = self.render_camera()
-        return obs, point_info
-
-    def _info(self, success: bool, point_info: dict[str, Any]) -> dict[str, Any]:
-        visible = point_info.get("points_visible")
-        if visible is None:
-            visible = np.ones(len(self.layout.counts), dtype=bool)
-        return {
-            "task_index": self.spec_task.index,
-            "task_name": self.spec_task.name,
-            "task_prompt": self.spec_task.prompt,
-            "init_state_id": self.init_state_id,
-            "is_success": success,
-            "object_poses": self.object_poses(),
-            "articulations": self.articulations(),
-            "regions": self.region_boxes(),
-            "points_clipped": int(point_info.get("points_clipped", 0)),
-            "points_visible": visible,
-        }
-
-    def _check_open(self) -> None:
-        if self._closed:
-            raise RuntimeError("LiberoEnv is closed; make a new one")
+    def _points(self) -> tuple[np.ndarray, dict[str, Any]]:
+        return self.point_source(self.sim)

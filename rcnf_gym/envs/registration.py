@@ -5,7 +5,7 @@ The Fetch family: ``FetchPickPlace-v0`` (:class:`rcnf_gym.envs.fetch_env.FetchPi
 ``FetchAnomaly-v0``, ``anomaly=``) wrapping it the same way.
 
 ``gym.make("Libero10-v0", task=5)`` builds :class:`rcnf_gym.envs.libero_env.LiberoEnv` behind a
-``TimeLimit`` of 520 steps (lerobot/OpenVLA's libero_10 horizon; ``max_episode_steps=`` changes it).
+``TimeLimit`` of :data:`~rcnf_gym.constants.HORIZON` (520) steps (lerobot/OpenVLA's libero_10 horizon; ``max_episode_steps=`` changes it).
 ``LiberoAnomaly-<Name>-v0`` wrap it in :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` (same
 kwargs, plus ``anomaly=`` for ``LiberoAnomaly-v0`` and ``anomaly_kwargs=`` for all), one id per
 built-in family; an anomaly that applies to some tasks only builds its :data:`DEFAULT_TASKS` entry.
@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from rcnf_gym.constants import HORIZON
+
 LIBERO_ENTRY_POINT = "rcnf_gym.envs.libero_env:LiberoEnv"
 ANOMALY_ENTRY_POINT = "rcnf_gym.wrappers.anomaly_injection:make_anomaly_env"
 FETCH_ENTRY_POINT = "rcnf_gym.envs.fetch_env:FetchPickPlaceEnv"
 FETCH_ANOMALY_ENTRY_POINT = "rcnf_gym.wrappers.anomaly_injection:make_fetch_anomaly_env"
-MAX_EPISODE_STEPS = 520
+MAX_EPISODE_STEPS = HORIZON
 FETCH_MAX_EPISODE_STEPS = 100
 FETCH_ANOMALY_IDS = {
     "FetchAnomaly-GripperOpen-v0": "gripper_open",

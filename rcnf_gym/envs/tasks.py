@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rcnf_gym.constants import HORIZON
+
 
 @dataclass(frozen=True)
 class ObjectOfInterest:
@@ -33,7 +35,7 @@ class TaskSpec:
     fixtures: tuple[str, ...]
     suite: str = "libero_10"
     family: str = "libero"  # which env class builds it: "libero" (LiberoEnv) or "fetch" (FetchPickPlaceEnv)
-    max_steps: int = 520  # actions per episode at most (libero_10's horizon; Fetch's are shorter)
+    max_steps: int = HORIZON  # actions per episode at most (libero_10's horizon; Fetch's are shorter)
     control_period_ms: float = 50.0  # one env step (LIBERO's controller runs at 20 Hz, Fetch's at 25 Hz)
 
     @property

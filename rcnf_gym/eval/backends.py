@@ -37,10 +37,7 @@ from typing import Any
 
 BACKENDS = ("local", "ray")
 
-RAY_MISSING = (
-    "the ray backend needs Ray, which is not installed: pip install 'rcnf-gym[ray]' "
-    "(or pip install ray==2.61.0), or use --backend local"
-)
+RAY_ALTERNATIVE = "pip install ray==2.61.0, or use --backend local"
 
 Unit = Callable[[Any, Any], Any]  # (shared, item) -> result, a module-level function
 OnResult = Callable[[int, Any], None]  # (item index, result), called as results arrive
@@ -192,10 +189,9 @@ class RayBackend(Backend):
     ) -> None:
         if workers is not None and (not isinstance(workers, int) or workers < 1):
             raise ValueError(f"workers={workers!r}; expected an integer of at least 1 (or None: all CPUs)")
-        try:
-            import ray
-        except ImportError as err:
-            raise ImportError(RAY_MISSING) from err
+        from rcnf_gym._optional import require
+
+        ray = require("ray", extra="ray", what="the ray backend", alternative=RAY_ALTERNATIVE)
         self._ray = ray
         self._started = False
         if not ray.is_initialized():

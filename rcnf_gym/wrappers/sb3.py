@@ -40,8 +40,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from rcnf_gym._optional import require
 from rcnf_gym.monitoring import (
     FRAME_KEYS,
     EpisodeMonitor,
@@ -50,6 +50,11 @@ from rcnf_gym.monitoring import (
     env_name,
     info_task,
 )
+
+_vec_env = require(
+    "stable_baselines3.common.vec_env", extra="sb3", what="rcnf_gym.wrappers.sb3 (SB3RCNFMonitor)"
+)
+VecEnv, VecEnvWrapper = _vec_env.VecEnv, _vec_env.VecEnvWrapper
 
 
 def _frame(obs: Mapping[str, Any], i: int | None = None) -> dict[str, np.ndarray]:
