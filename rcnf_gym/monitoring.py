@@ -19,11 +19,14 @@ evaluations and the window datasets that detectors train and calibrate on.
 - :class:`MonitorCore` and :class:`EpisodeMonitor`: the state a monitor keeps per episode and the
   one batched call that scores the episodes due (``score_every``).
 
-Scores do not depend on where an episode is scored up to the detector's own batch invariance:
-every detector here except RC-NF scores a window to the same bits in any batch; RC-NF scores
-batches of fewer than ``EAGER_BATCH`` (32) windows with a traced flow and larger ones, on a CPU,
-with the eager flow, which agree to float32 rounding: relative differences below
-:data:`SCORE_RTOL` (measured: at most about 3e-7, see ``tests/monitoring/test_batch_tolerance.py``).
+Scores depend on where an episode is scored only through the batch a window is scored in, and
+only to float32 rounding (:func:`score_rtol`): RC-NF scores batches of fewer than ``EAGER_BATCH``
+(32) windows with a traced flow and larger ones, on a CPU, with the eager flow; both agree with
+scoring one window at a time to a relative :data:`SCORE_RTOL` = 1e-6 (measured at most 2.5e-7).
+FailDetect's float32 U-Net agrees to :data:`FAILDETECT_SCORE_RTOL` = 1e-4 (measured at most
+1.6e-5: its score is a squared norm of a difference, which amplifies rounding); the NumPy
+baselines (Mahalanobis, kNN) to 1e-14. Thresholds and verdicts are computed from those scores
+with the same code everywhere (see ``tests/monitoring``).
 
 >>> window_frames([0, 1, 5], 3).tolist()
 [[0, 0, 0], [0, 0, 1], [3, 4, 5]]
@@ -44,8 +47,12 @@ import numpy as np
 from rcnf_gym.errors import BadValueError, IncompatibleEnvError
 
 SCORE_RTOL = 1e-6
-"""Relative tolerance within which one window's score agrees across batch sizes (RC-NF's traced
-small-batch path against its eager large-batch path; every other detector agrees exactly)."""
+"""Relative tolerance within which one window's score agrees across batch sizes: RC-NF (its traced
+small-batch path against its eager large-batch path, measured at most 2.5e-7) and the NumPy
+baselines (at most about 1e-14)."""
+
+FAILDETECT_SCORE_RTOL = 1e-4
+"""The same for FailDetect (float32 U-Net; measured at most 1.6e-5)."""
 
 FRAME_KEYS = ("points", "robot_state")
 """What a monitor reads off each observation."""
@@ -132,6 +139,24 @@ def detector_window(detector: Any) -> int:
             "or give the monitor window=)",
         )
     return int(value)
+
+
+def score_rtol(detector: Any) -> float:
+    """The relative tolerance within which ``detector`` scores a window the same in any batch:
+    :data:`FAILDETECT_SCORE_RTOL` if FailDetect scores (itself, a member, or the base), else
+    :data:`SCORE_RTOL`.
+
+    >>> class Knn:
+    ...     kind = "knn"
+    >>> score_rtol(Knn())
+    1e-06
+    """
+    parts = [detector, getattr(detector, "base", None), *getattr(detector, "members", {}).values()]
+    if any(getattr(p, "kind", None) == "faildetect" for p in parts if p is not None):
+        return FAILDETECT_SCORE_RTOL
+    if any(p is not detector and p is not None and score_rtol(p) > SCORE_RTOL for p in parts):
+        return FAILDETECT_SCORE_RTOL
+    return SCORE_RTOL
 
 
 def checked_score_every(score_every: Any) -> int:
