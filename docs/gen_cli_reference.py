@@ -4,6 +4,8 @@
     python docs/gen_cli_reference.py --check  # exit status 1 if docs/cli.md is stale
 
 ``tests/docs/test_cli_reference.py`` fails when the page differs from what this script renders.
+argparse lays help out a little differently from one Python version to the next: generate the page
+with the project's Python (3.11, as ``.ci/run`` does).
 """
 
 from __future__ import annotations
