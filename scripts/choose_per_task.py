@@ -7,7 +7,7 @@ Each candidate is a ``train --per-task`` run directory (its members in ``RUN/tas
 results file (``rcnf-gym evaluate`` on ``data/libero_anomaly10_val.h5``) scored under the run
 directory's name. A task's figure is the mean of (AUC + AP) / 2 over the anomaly types it has; the
 best candidate's member is taken (ties: the first candidate, so list the cheaper one first). Prints
-the choice and writes OUT/model.pt with ``rcnf-gym combine``. Never point it at the test benchmark's
+the choice and writes OUT/model.pt (what ``rcnf-gym combine`` writes). Never point it at the test benchmark's
 results: that would tune on the test episodes.
 """
 
@@ -17,7 +17,9 @@ import argparse
 import json
 from pathlib import Path
 
-from rcnf_gym.cli import main as rcnf_gym
+from rcnf_gym.detectors import load
+from rcnf_gym.detectors.per_task import PerTaskDetector
+from rcnf_gym.eval.evaluate import checkpoint_path
 
 
 def task_figures(result: dict) -> dict[str, float]:
@@ -55,7 +57,8 @@ def main() -> None:
         said = "  ".join(f"{c.name} {figures[c].get(task, float('nan')):.3f}" for c in args.candidates)
         print(f"{task[:60]:60s} {said}  -> {best.name}")
         chosen.append(str(member))
-    rcnf_gym(["combine", "--detectors", *chosen, "--out", str(args.out)])
+    det = PerTaskDetector({Path(m).name: load(Path(m) / "model.pt") for m in chosen})  # `rcnf-gym combine`
+    print(f"{len(det.tasks)} tasks from {len(chosen)} detectors -> {det.save(checkpoint_path(args.out))}")
 
 
 if __name__ == "__main__":

@@ -230,6 +230,10 @@ def check_batch(batch: Mapping[str, Any], window: int | None = None, num_points:
         hint = " (a single window? add a batch dimension)" if len(ps) == 3 else ""
         raise ValueError(f"points must have shape (B, T={T}, N={N}, 2); got {ps}{hint}")
     B = ps[0]
+    if B == 0:  # a detector has nothing to score; say so rather than fail deep in its model
+        from rcnf_gym.errors import BadValueError
+
+        raise BadValueError("window batch", f"0 windows (points of shape {ps})", "at least one window (B >= 1)")
     if tuple(rs.shape) != (B, ps[1], ROBOT_STATE_DIM):
         raise ValueError(
             f"robot_state must have shape (B={B}, T={ps[1]}, {ROBOT_STATE_DIM}); got {tuple(rs.shape)}"
