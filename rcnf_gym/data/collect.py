@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rcnf_gym.data.episodes import episode_index
+from rcnf_gym.data.episodes import DEMONSTRATIONS, check_append_compatible, episode_index
 from rcnf_gym.data.jobs import (
     DEMO_SPLITS,
     SEED_BASE,
@@ -117,14 +117,9 @@ def _check_appendable(out: Path, attrs: dict[str, Any]) -> None:
     """Refuse, before any work, to append to a file that holds another kind of episode (demonstrations
     vs. a benchmark, another split or suite, other points): :func:`~rcnf_gym.data.episodes.check_append_compatible`
     with the attributes this collection would write (``attrs``, :func:`~rcnf_gym.data.parts.output_attrs`)."""
-    from rcnf_gym.data import episodes
-
-    check = getattr(episodes, "check_append_compatible", None)
-    if check is None:
-        return
-    check(
+    check_append_compatible(
         out,
-        kind=str(attrs.get("benchmark", getattr(episodes, "DEMONSTRATIONS", "demonstrations"))),
+        kind=str(attrs.get("benchmark", DEMONSTRATIONS)),
         split=attrs.get("benchmark_split"),
         suite=attrs.get("benchmark_suite"),
         num_points=attrs["num_points"],

@@ -201,3 +201,48 @@ def test_a_book_variant_job_collects(tmp_path):
         for old in _WORKER_ENVS.values():
             old.close()
         _WORKER_ENVS.clear()
+
+
+@pytest.mark.parametrize(
+    "attrs, env_kwargs, file_attrs, match",
+    [
+        (
+            {"num_points": 64, "point_source": "geometry"},
+            {"num_points": 32},
+            None,
+            "64 points a frame, expected 32",
+        ),
+        (
+            {"num_points": 64, "point_source": "geometry"},
+            {"point_source": "segmentation"},
+            None,
+            "points from 'geometry', expected points from 'segmentation'",
+        ),
+        (
+            {"num_points": 64, "point_source": "geometry", "benchmark": "LIBERO-Anomaly-10"},
+            {},
+            None,
+            "holds 'LIBERO-Anomaly-10' episodes, expected demonstrations",
+        ),
+        (
+            {"num_points": 64, "point_source": "geometry", "benchmark": "LIBERO-Anomaly-10"},
+            {},
+            {"benchmark": "LIBERO-Anomaly-10", "benchmark_split": "val"},
+            "'test' split's episodes, expected the 'val' split's",
+        ),
+    ],
+)
+def test_collect_refuses_to_append_to_another_kind_of_file_before_any_work(
+    tmp_path, attrs, env_kwargs, file_attrs, match
+):
+    from rcnf_gym.data.episodes import write_episode_file
+    from rcnf_gym.errors import WrongFileKindError
+
+    out = tmp_path / "episodes.h5"
+    write_episode_file(out, [], attrs)
+    before = out.read_bytes()
+    with pytest.raises(WrongFileKindError, match=match):
+        collect(
+            demo_jobs([5], 1), out, workers=1, progress=False, env_kwargs=env_kwargs, file_attrs=file_attrs
+        )
+    assert out.read_bytes() == before and not parts_dir_for(out).exists()  # nothing ran, nothing written
