@@ -26,6 +26,14 @@ def parts_dir_for(out: Path) -> Path:
     return out.with_name(out.name + ".parts")
 
 
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``path`` whole or not at all (a hidden temp file beside it, then a rename), so a
+    killed collection never leaves a half record that a rerun would read."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 def output_attrs(env_kwargs: dict, extra: dict | None = None) -> dict[str, Any]:
     """The file attributes a collection with ``env_kwargs`` writes (``extra``: e.g. a benchmark's).
 
@@ -85,9 +93,7 @@ def merge(
     if rates:
         attrs[VERIFICATION_ATTR] = json.dumps(rates)
     write_episode_file(out, [], attrs, copy_from=sources)  # reads the old ``out``, then replaces it
-    failures_path = Path(str(out) + ".failures.json")
-    tmp = failures_path.with_name(failures_path.name + ".tmp")
-    tmp.write_text(json.dumps(sorted(unique.values(), key=lambda f: f["name"]), indent=1))
-    os.replace(tmp, failures_path)
+    failures = sorted(unique.values(), key=lambda f: f["name"])
+    write_text_atomic(Path(str(out) + ".failures.json"), json.dumps(failures, indent=1))
     shutil.rmtree(parts, ignore_errors=True)
     return rates

@@ -9,7 +9,6 @@ process dies (:func:`~rcnf_gym._workers.process_pool`).
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import as_completed
 from dataclasses import asdict
@@ -18,6 +17,7 @@ from typing import Any
 
 from rcnf_gym.data.episodes import write_episode_file
 from rcnf_gym.data.jobs import EpisodeJob
+from rcnf_gym.data.parts import write_text_atomic
 from rcnf_gym.data.rollout import make_task_env, run_expert_episode
 
 _WORKER_ENVS: dict[int, Any] = {}
@@ -82,9 +82,7 @@ def collect_one(
     if success:
         write_episode_file(parts / f"{job.name}.h5", [(job.name, episode)], {"part": True})
     else:
-        tmp = parts / f".{job.name}.failed.tmp"
-        tmp.write_text(json.dumps(summary))
-        os.replace(tmp, parts / f"{job.name}.failed.json")
+        write_text_atomic(parts / f"{job.name}.failed.json", json.dumps(summary))
     return summary
 
 
