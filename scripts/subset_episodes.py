@@ -15,7 +15,7 @@ from pathlib import Path
 
 import h5py
 
-from rcnf_gym.detectors.rcnf.cli import task_names
+from rcnf_gym.cli.train import task_names
 
 
 def subset(source: Path, out: Path, tasks: list[str]) -> int:

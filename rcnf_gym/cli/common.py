@@ -84,21 +84,21 @@ def add_progress(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
-def add_env_arguments(p: argparse.ArgumentParser | Any, default: Any = None) -> None:
+def add_env_arguments(p: argparse.ArgumentParser | Any) -> None:
     """``--point-source`` and ``--num-points``: what the env puts in each frame's ``points``."""
-    from rcnf_gym.data.windows import DEFAULT_NUM_POINTS
+    from rcnf_gym.constants import NUM_POINTS
 
     p.add_argument(
         "--point-source",
         choices=POINT_SOURCES,
-        default=default if default is not None else "geometry",
+        default="geometry",
         help="object points from the scene's geometry or its segmentation masks (default: geometry)",
     )
     p.add_argument(
         "--num-points",
         type=positive_int,
-        default=default if default is not None else DEFAULT_NUM_POINTS,
-        help=f"points per frame (default: {DEFAULT_NUM_POINTS})",
+        default=NUM_POINTS,
+        help=f"points per frame (default: {NUM_POINTS})",
     )
 
 

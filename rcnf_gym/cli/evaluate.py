@@ -23,6 +23,7 @@ from rcnf_gym.cli.common import (
     set_flags,
 )
 from rcnf_gym.cli.data import DEFAULT_BENCHMARK, add_benchmark_choice_arguments
+from rcnf_gym.constants import HORIZON, NUM_POINTS
 
 LIVE_ONLY = (
     "num_envs",
@@ -37,7 +38,8 @@ LIVE_ONLY = (
     "num_points",
 )
 OFFLINE_ONLY = ("benchmark", "chunk_size")
-LIVE_DEFAULTS = {"num_envs": 2, "tasks": "all", "episodes": 10, "split": "test", "max_steps": 520}
+LIVE_DEFAULTS = {"num_envs": 2, "tasks": "all", "episodes": 10, "split": "test", "max_steps": HORIZON}
+"""What the live-only flags default to under --live (``None`` before: given without it, refused)."""
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
@@ -58,10 +60,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             if getattr(args, key) is None:
                 setattr(args, key, value)
         args.point_source = args.point_source or "geometry"
-        if args.num_points is None:
-            from rcnf_gym.data.windows import DEFAULT_NUM_POINTS
-
-            args.num_points = DEFAULT_NUM_POINTS
+        args.num_points = args.num_points or NUM_POINTS
         jobs = _live_jobs(args)
     backend = make_backend(args.backend, workers=args.workers, address=args.ray_address)
     with backend:
@@ -173,7 +172,10 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
     )
     add_benchmark_choice_arguments(live, defaults=False)
     live.add_argument(
-        "--max-steps", type=positive_int, default=None, help="actions per episode at most (default: 520)"
+        "--max-steps",
+        type=positive_int,
+        default=None,
+        help=f"actions per episode at most (default: {HORIZON})",
     )
     live.add_argument(
         "--point-source",
@@ -181,6 +183,8 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="as collect (default: geometry)",
     )
-    live.add_argument("--num-points", type=positive_int, default=None, help="as collect (default: 64)")
+    live.add_argument(
+        "--num-points", type=positive_int, default=None, help=f"as collect (default: {NUM_POINTS})"
+    )
     p.set_defaults(func=run_evaluate)
     return p

@@ -239,14 +239,14 @@ def run_train(args: argparse.Namespace) -> int:
     if args.deprecated_name:
         deprecated(f"`rcnf-gym {args.deprecated_name}`", f"`rcnf-gym train --kind {args.kind}` (same flags)")
     refused = [
-        f"--{name.replace('_', '-')}"
+        f"--{name.replace('_', '-')} (--kind {'/'.join(kinds)})"
         for name, kinds in OPTION_KINDS.items()
         if getattr(args, name, None) is not None and args.kind not in kinds
     ]
     if refused:
-        verb = "applies" if len(refused) == 1 else "apply"
+        verb, it = ("applies", "it") if len(refused) == 1 else ("apply", "them")
         raise ConflictingOptionsError(
-            f"{', '.join(refused)} {verb} to other kinds than --kind {args.kind}; leave it out"
+            f"{', '.join(refused)} {verb} to another kind, not --kind {args.kind}; leave {it} out"
         )
     config = {
         name: getattr(args, name) for name in KIND_FIELDS[args.kind] if getattr(args, name, None) is not None

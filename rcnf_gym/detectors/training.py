@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
-from rcnf_gym.data.windows import DEFAULT_WINDOW
+from rcnf_gym.constants import WINDOW as DEFAULT_WINDOW
 from rcnf_gym.errors import (
     BadValueError,
     ConflictingOptionsError,

@@ -222,12 +222,27 @@ def test_the_optimisation_defaults_in_the_help_are_the_training_configs():
 @pytest.mark.parametrize(
     "flags, message",
     [
-        (["--kind", "knn", "--hidden", "64"], "--hidden applies to other kinds than --kind knn"),
-        (["--kind", "knn", "--epochs", "3"], "--epochs applies to other kinds than --kind knn"),
-        (["--kind", "mahalanobis", "--k", "3"], "--k applies to other kinds than --kind mahalanobis"),
-        (["--kind", "faildetect", "--ablation", "no_robot_state"], "--ablation applies to other kinds"),
-        (["--kind", "rcnf", "--down-dims", "8", "16"], "--down-dims applies to other kinds than --kind rcnf"),
-        (["--kind", "knn", "--device", "cuda"], "--device applies to other kinds than --kind knn"),
+        (
+            ["--kind", "knn", "--hidden", "64"],
+            "--hidden (--kind rcnf) applies to another kind, not --kind knn; leave it out",
+        ),
+        (
+            ["--kind", "knn", "--epochs", "3"],
+            "--epochs (--kind rcnf/faildetect) applies to another kind, not --kind knn",
+        ),
+        (
+            ["--kind", "mahalanobis", "--k", "3"],
+            "--k (--kind knn) applies to another kind, not --kind mahalanobis",
+        ),
+        (
+            ["--kind", "faildetect", "--ablation", "no_robot_state"],
+            "--ablation (--kind rcnf) applies to another kind",
+        ),
+        (
+            ["--kind", "rcnf", "--down-dims", "8", "16"],
+            "--down-dims (--kind faildetect) applies to another kind, not --kind rcnf",
+        ),
+        (["--kind", "knn", "--device", "cuda"], "--device (--kind rcnf/faildetect) applies to another kind"),
         (["--kind", "faildetect", "--resume"], "--resume continues RC-NF training"),
         (["--alpha", "2"], "--alpha: got 2.0, expected a number in (0, 1)"),
         (["--alpha", "0"], "--alpha: got 0.0, expected a number in (0, 1)"),
