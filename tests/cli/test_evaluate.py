@@ -130,3 +130,22 @@ def test_flags_of_the_other_mode_are_refused(flags, message, tmp_path, capsys):
     assert run(["evaluate", "--detectors", "runs/a", "--out", str(tmp_path / "e"), *flags]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
+
+
+def test_live_evaluation_checks_its_detectors_before_any_rollout(tmp_path, capsys):
+    from rcnf_gym.eval.live import evaluate_live
+
+    fit_mahalanobis(tmp_path / "maha", seed=10)
+    fit_mahalanobis(tmp_path / "other" / "maha", seed=20)
+    fit_mahalanobis(tmp_path / "raw", calibrated=False)
+
+    def no_env(*args, **kwargs):
+        raise AssertionError("an env was made before the detectors were checked")
+
+    with pytest.raises(ConflictingOptionsError, match="would both be named 'maha'"):
+        evaluate_live([tmp_path / "maha", tmp_path / "other" / "maha"], tmp_path / "e", env_factory=no_env)
+    with pytest.raises(NotCalibratedError, match="raw/model.pt: the detector has no thresholds"):
+        evaluate_live([tmp_path / "raw"], tmp_path / "e", env_factory=no_env)
+    argv = ["evaluate", "--live", "--detectors", str(tmp_path / "maha"), str(tmp_path / "other" / "maha")]
+    assert run([*argv, "--out", str(tmp_path / "e")]) == 2
+    assert "would both be named 'maha'" in capsys.readouterr().err

@@ -105,13 +105,14 @@ def evaluate_live(
     Also writes ``live_episodes.json``: every episode's job, sub-env, length, ``t_anomaly``,
     parameters and whether it was kept (and why not). Returns the results.
     """
-    from rcnf_gym.eval.evaluate import detector_name, is_rcnf, write_evaluation
+    from rcnf_gym.eval.evaluate import is_rcnf, write_evaluation
 
     if not isinstance(detectors, Mapping):
         from rcnf_gym.detectors import load
-        from rcnf_gym.eval.evaluate import checkpoint_path
+        from rcnf_gym.eval.evaluate import check_detectors, checkpoint_path
 
-        detectors = {detector_name(p): load(checkpoint_path(p)) for p in detectors}
+        names = check_detectors(detectors, calibrated=threshold is None)  # there, calibrated, named once
+        detectors = {name: load(checkpoint_path(p)) for name, p in zip(names, detectors, strict=True)}
     from rcnf_gym.data.benchmark import benchmark_jobs, jobs_split
 
     if jobs is None:
