@@ -31,7 +31,7 @@ INTERRUPTED = 130
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``rcnf-gym`` parser: the subcommands in pipeline order, then the tools."""
-    from rcnf_gym.cli import data, demo, evaluate, train
+    from rcnf_gym.cli import data, demo, evaluate, experiments, train
 
     parser = Parser(prog=PROG, description=OVERVIEW, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
@@ -47,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_show_episode_parser(sub)
     data.add_rollout_parser(sub)
     train.add_train_parser(sub, "train-baseline", kinds=("faildetect", "mahalanobis", "knn"))
+    experiments.add_run_parser(sub)
     return parser
 
 

@@ -469,6 +469,18 @@ def run_combine(args: argparse.Namespace) -> int:
     from rcnf_gym.errors import MissingFileError
     from rcnf_gym.eval.evaluate import checkpoint_path, detector_name
 
+    if args.candidates is not None:  # one member per task from candidate runs
+        from rcnf_gym.experiments.selection import combine_members
+
+        if args.detectors is not None:
+            raise ConflictingOptionsError("--detectors and --candidates: give one")
+        output_file(checkpoint_path(args.out))
+        combine_members(args.candidates, args.out, select_on=args.select_on)
+        return 0
+    if args.select_on is not None:
+        raise ConflictingOptionsError("--select-on applies with --candidates only")
+    if args.detectors is None:
+        raise BadValueError("--detectors", None, "run folders or checkpoints to join (or --candidates)")
     paths = [checkpoint_path(run) for run in args.detectors]
     seen: dict[Path, str] = {}
     for run, ckpt in zip(args.detectors, paths, strict=True):
@@ -498,7 +510,22 @@ def add_combine_parser(sub: Any) -> argparse.ArgumentParser:
         description=run_combine.__doc__,
     )
     p.add_argument(
-        "--detectors", nargs="+", required=True, help="run folders (with model.pt) or checkpoint files"
+        "--detectors", nargs="+", default=None, help="run folders (with model.pt) or checkpoint files"
+    )
+    p.add_argument(
+        "--candidates",
+        nargs="+",
+        default=None,
+        help="instead of --detectors: per-task runs; each task's member from the first that has it "
+        "(with --select-on: from the best on that task)",
+    )
+    p.add_argument(
+        "--select-on",
+        type=Path,
+        default=None,
+        metavar="VAL_RESULTS",
+        help="with --candidates: the results.json of `evaluate` on a validation benchmark that scored "
+        "every candidate; each task's member from the candidate with the best (AUC + AP) / 2 there",
     )
     p.add_argument("--out", type=Path, required=True, help="run folder (writes OUT/model.pt) or .pt file")
     p.set_defaults(func=run_combine)

@@ -197,3 +197,55 @@ def plot_roc_pr(scored: Mapping[str, Sequence[EpisodeScores]], out: str | Path) 
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_per_task_auc(
+    results: Mapping[str, Mapping[str, dict]],
+    detectors: Sequence[str],
+    out: str | Path,
+    anomalies: Sequence[str] = ("gripper_open", "slippage"),
+) -> Path:
+    """Per-task frame ROC-AUC of ``detectors`` side by side, from an evaluation's ``results.json``:
+    one panel per anomaly type, one group of bars per task (its index), one bar per detector."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rcnf_gym.envs.tasks import find_task
+    from rcnf_gym.errors import BadValueError
+
+    missing = [d for d in detectors if d not in results]
+    if missing:
+        raise BadValueError("detectors", missing, f"names in the results: {', '.join(sorted(results))}")
+    kinds = [k for k in anomalies if k in results[detectors[0]]]
+    if not kinds:
+        raise BadValueError("anomalies", list(anomalies), f"types in the results: {_kinds(results)}")
+    fig, axes = plt.subplots(len(kinds), 1, figsize=(10, 3.2 * len(kinds)), sharex=True, squeeze=False)
+
+    def index(task: str) -> int | str:
+        spec = find_task(task)
+        return task if spec is None else spec.index
+
+    for ax, kind in zip(axes[:, 0], kinds, strict=True):
+        tasks = sorted(results[detectors[0]][kind]["per_task"], key=lambda t: str(index(t)).zfill(3))
+        x = np.arange(len(tasks))
+        width = 0.8 / len(detectors)
+        for i, name in enumerate(detectors):
+            per_task = results[name].get(kind, {}).get("per_task", {})
+            heights = [per_task.get(t, {}).get("auc", np.nan) for t in tasks]
+            ax.bar(x + (i - (len(detectors) - 1) / 2) * width, heights, width, label=name)
+        ax.axhline(0.5, color="grey", lw=0.8, ls=":")
+        ax.set_ylim(0, 1.2)
+        ax.set_yticks(np.linspace(0, 1, 6))
+        ax.set_ylabel("frame ROC-AUC")
+        ax.set_title(ANOMALY_TITLES.get(kind, kind))
+        ax.set_xticks(x, [str(index(t)) for t in tasks])
+    axes[-1, 0].set_xlabel("task")
+    axes[0, 0].legend(ncol=len(detectors), fontsize=8, loc="upper center")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
