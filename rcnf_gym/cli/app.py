@@ -18,8 +18,9 @@ before wrote:
   collect -> build-benchmark -> train -> calibrate / reference / combine -> evaluate
   (demos)    (benchmark file)   (runs/KIND/model.pt)                        (tables, plots)
 
-`rcnf-gym demo` runs all of it, small. Bad input ends with one line `rcnf-gym: error: ...` and exit
-status 2; Ctrl-C with status 130, keeping finished work (run the command again to go on).
+`rcnf-gym demo` runs all of it, small; `rcnf-gym run FILE.toml` runs an experiment file. Bad input
+ends with one line `rcnf-gym: error: ...` and exit status 2; Ctrl-C with status 130, keeping
+finished work (run the command again to go on).
 """
 
 USER_ERRORS = (UserError, FileNotFoundError, ValueError, KeyError)
@@ -43,11 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_combine_parser(sub)
     evaluate.add_evaluate_parser(sub)
     demo.add_demo_parser(sub)
+    experiments.add_run_parser(sub)
     data.add_stats_parser(sub)
     data.add_show_episode_parser(sub)
     data.add_rollout_parser(sub)
     train.add_train_parser(sub, "train-baseline", kinds=("faildetect", "mahalanobis", "knn"))
-    experiments.add_run_parser(sub)
     return parser
 
 

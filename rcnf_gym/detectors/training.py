@@ -215,12 +215,18 @@ def open_splits(
     file or one that holds a benchmark."""
     from rcnf_gym.data.demos import open_window_splits
 
+    path = check_demonstrations(data)
+    check_positive_int("--stride", stride)
+    return open_window_splits(path, window, stride, tasks=list(tasks) if tasks else None, pad_start=pad_start)
+
+
+def check_demonstrations(data: str | Path) -> Path:
+    """``data`` as a path to a file that can hold demonstrations: there, and not a benchmark."""
     path = Path(data)
     if not path.is_file():
         raise MissingFileError(path, "a demonstrations file (make one with `rcnf-gym collect`)")
     _refuse_benchmark(path)
-    check_positive_int("--stride", stride)
-    return open_window_splits(path, window, stride, tasks=list(tasks) if tasks else None, pad_start=pad_start)
+    return path
 
 
 def _refuse_benchmark(path: Path) -> None:
@@ -373,6 +379,21 @@ def train_detector(
     out = Path(out)
     label = {"rcnf": f"RC-NF ({ablation or 'full'})"}.get(kind, kind)
     window = int(settings["window"])
+    check_demonstrations(data)
+    save_settings(
+        out,
+        {
+            "kind": kind,
+            "data": str(data),
+            "tasks": list(tasks) if tasks else None,
+            "stride": stride,
+            "per_task": per_task,
+            "ablation": ablation,
+            "settings": settings,
+            "options": asdict(options),
+            "calibration": None if calibration is None else asdict(calibration),
+        },
+    )
     if not per_task:
         splits = open_splits(data, window, stride, tasks)
         return _train_one(kind, settings, given, splits, out, options, calibration, log, label)
@@ -395,6 +416,23 @@ def train_detector(
     det.save(out / "model.pt")
     log(f"{len(members)} per-task models joined into {out / 'model.pt'}")
     return det
+
+
+SETTINGS_FILE = "train_config.json"
+"""What :func:`train_detector` was asked for, beside its outputs (``OUT/train_config.json``)."""
+
+
+def save_settings(out: Path, record: Mapping[str, Any]) -> Path:
+    """Write the resolved settings of a training run to ``OUT/train_config.json`` (atomically)."""
+    import json
+    import os
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / SETTINGS_FILE
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(record, indent=1, default=list) + "\n")
+    os.replace(tmp, path)
+    return path
 
 
 def _refuse_other_settings(saved: Any, kind: str, settings: Mapping[str, Any], where: str) -> None:

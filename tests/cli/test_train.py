@@ -3,6 +3,7 @@ alias, with a stand-in for rcnf_gym.data.demos where the data does not matter.""
 
 from __future__ import annotations
 
+import json
 import re
 import sys
 import types
@@ -405,6 +406,9 @@ def test_train_detector_is_the_library_function_behind_the_command(demos_file, t
         log=lines.append,
     )
     assert det.k == 2 and load(tmp_path / "knn" / "model.pt").calibration["alpha"] == 0.1
+    saved = json.loads((tmp_path / "knn" / "train_config.json").read_text())  # the resolved settings
+    assert saved["kind"] == "knn" and saved["settings"] == {"window": 12, "k": 2, "max_reference": 5000}
+    assert saved["calibration"]["alpha"] == 0.1 and saved["options"]["seed"] == 0
     assert lines[0].startswith("training knn on ") and any(
         line.startswith("thresholds (alpha=0.1") for line in lines
     )
