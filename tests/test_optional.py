@@ -31,7 +31,10 @@ def test_the_sb3_wrappers_without_stable_baselines3_name_the_extra(monkeypatch):
     err = caught.value
     assert isinstance(err, ImportError) and isinstance(err, UserError)
     assert err.extra == "sb3" and "stable-baselines3" in str(err) and "SB3RCNFMonitor" in str(err)
+    import rcnf_gym.wrappers
+
     monkeypatch.delitem(sys.modules, "rcnf_gym.wrappers.sb3", raising=False)
+    monkeypatch.delattr(rcnf_gym.wrappers, "sb3", raising=False)  # set by an earlier import
     with pytest.raises(ImportError, match=r"rcnf-gym\[sb3\]"):
         from rcnf_gym.wrappers import SB3RCNFMonitor  # noqa: F401 (the lazy package attribute)
 
