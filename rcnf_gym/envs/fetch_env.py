@@ -30,6 +30,7 @@ from rcnf_gym.envs.adapter import collision_geoms_of_body, eef_position, geom_id
 from rcnf_gym.envs.base import RobotPointEnv
 from rcnf_gym.envs.camera import camera_transform
 from rcnf_gym.envs.checks import checked_action, checked_init_state_id
+from rcnf_gym.envs.gl_guard import check_gl_context
 from rcnf_gym.envs.model_snapshot import ModelSnapshot
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, project_to_image, split_points
 from rcnf_gym.envs.tasks import FETCH_TASK_INDEX, TaskSpec, task_spec
@@ -107,7 +108,7 @@ class FetchPickPlaceEnv(RobotPointEnv):
         self._closed = True  # until the scene exists
         self._renderer = None
         if include_rgb or render_mode is not None:  # it will render: fail now, not at the first frame
-            self._gl_context(lambda: None)
+            check_gl_context(self._describe())
         self.fetch = MujocoFetchPickAndPlaceEnv(reward_type="sparse")
         self._closed = False
         self.model, self.data = self.fetch.model, self.fetch.data
