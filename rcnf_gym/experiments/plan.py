@@ -195,7 +195,7 @@ def build_plan(exp: Experiment, check_inputs: bool = True) -> Plan:
     needs: dict[str, list[str]] = {}
     todo = list(wanted)
     while todo:
-        label = todo.pop()
+        label = todo.pop(0)
         if label in needs:
             continue
         needs[label] = producers(label)

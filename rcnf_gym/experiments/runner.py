@@ -314,23 +314,28 @@ def run_experiment(
         mark = "" if planned.label in picked else "  (not selected)"
         log(f"  [{i}/{n}] {planned.label}  {why}{mark}")
         log(f"        {describe(planned.step)}")
-    stale = [lab for lab in picked if states[lab][1].startswith("stale")]
+    problems = []
+    stale = [lab for lab in plan.order if lab in picked and states[lab][1].startswith("stale")]
     if stale:
         outs = ", ".join(plan.get(lab).step.settings["out"] for lab in stale)
-        raise ConflictingOptionsError(
+        problems.append(
             f"{', '.join(stale)}: the run folder was trained with other settings than the file asks for; "
             f"delete {outs} or give the step another out"
         )
     for planned in chosen:
         blocked = [d for d in planned.needs if d in pending and d not in picked]
         if blocked:
-            raise ConflictingOptionsError(
-                f"{planned.label} needs {', '.join(blocked)}, which {'is' if len(blocked) == 1 else 'are'} not done; "
-                "run without --stage/--step first (or select those too)"
+            problems.append(
+                f"{planned.label} needs {', '.join(blocked)}, which {'is' if len(blocked) == 1 else 'are'} "
+                "not done; run without --stage/--step first (or select those too)"
             )
     if dry_run:
+        for problem in problems:
+            log(f"a run would stop here: {problem}")
         log("dry run: nothing was run")
         return []
+    if problems:  # before any work
+        raise ConflictingOptionsError(problems[0])
     write_resolved(exp)
     ran = []
     for planned in chosen:

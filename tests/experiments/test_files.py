@@ -9,8 +9,8 @@ import pytest
 
 from rcnf_gym.cli import main
 from rcnf_gym.experiments.plan import build_plan
-from rcnf_gym.experiments.schema import SCHEMA, STAGES, load_experiment
 from rcnf_gym.experiments.runner import run_experiment
+from rcnf_gym.experiments.schema import SCHEMA, STAGES, load_experiment
 
 EXPERIMENTS = Path(__file__).parents[2] / "experiments"
 FILES = sorted(EXPERIMENTS.glob("*.toml"))
