@@ -25,6 +25,9 @@ import numpy as np
 
 def _serve(conn, payload: Any, as_bytes: bool, torch_threads: int) -> None:
     """The process's loop: score every batch received, send back ``("ok", scores)`` or ``("error", text)``."""
+    from rcnf_gym._workers import exit_with_parent
+
+    exit_with_parent()  # a killed parent takes the scoring process with it
     try:
         import torch
 
