@@ -22,11 +22,12 @@ evaluations and the window datasets that detectors train and calibrate on.
 Scores depend on where an episode is scored only through the batch a window is scored in, and
 only to float32 rounding (:func:`score_rtol`): RC-NF scores batches of fewer than ``EAGER_BATCH``
 (32) windows with a traced flow and larger ones, on a CPU, with the eager flow; both agree with
-scoring one window at a time to a relative :data:`SCORE_RTOL` = 1e-6 (measured at most 2.5e-7).
-FailDetect's float32 U-Net agrees to :data:`FAILDETECT_SCORE_RTOL` = 1e-4 (measured at most
-1.6e-5: its score is a squared norm of a difference, which amplifies rounding); the NumPy
-baselines (Mahalanobis, kNN) to 1e-14. Thresholds and verdicts are computed from those scores
-with the same code everywhere (see ``tests/monitoring``).
+scoring one window at a time to a relative :data:`SCORE_RTOL` = 1e-6 (measured on a CPU at
+batches 2 to 256: at most 3.7e-7 for a default-size model, 2.5e-7 for the tests' tiny one).
+FailDetect's float32 U-Net agrees to :data:`FAILDETECT_SCORE_RTOL` = 1e-4 (measured: 2.2e-7 at the
+default size, up to 1.6e-5 for the tests' tiny model, whose squared-norm score cancels more);
+the NumPy baselines (Mahalanobis, kNN) to about 1e-14. Thresholds and verdicts come from those
+scores through the same code everywhere (``tests/monitoring`` checks all of it).
 
 >>> window_frames([0, 1, 5], 3).tolist()
 [[0, 0, 0], [0, 0, 1], [3, 4, 5]]
@@ -48,7 +49,7 @@ from rcnf_gym.errors import BadValueError, IncompatibleEnvError
 
 SCORE_RTOL = 1e-6
 """Relative tolerance within which one window's score agrees across batch sizes: RC-NF (its traced
-small-batch path against its eager large-batch path, measured at most 2.5e-7) and the NumPy
+small-batch path against its eager large-batch path, measured at most 3.7e-7) and the NumPy
 baselines (at most about 1e-14)."""
 
 FAILDETECT_SCORE_RTOL = 1e-4
@@ -358,13 +359,10 @@ class MonitorCore:
         """:func:`threshold_at` with this monitor's detector and threshold setting."""
         return threshold_at(self.detector, task, t, self.threshold)
 
-    def judge(
-        self, episode: EpisodeMonitor, score: float, t: int | None = None, full: bool | None = None
-    ) -> None:
-        """Set ``episode.last`` to the verdict of ``score`` at frame ``t`` (default: its current one)."""
-        t = episode.t if t is None else t
-        full = episode.window.full if full is None else full
-        episode.last = verdict(score, float(self.threshold_at(episode.task, t)), full)
+    def judge(self, episode: EpisodeMonitor, score: float) -> None:
+        """Set ``episode.last`` to the verdict of ``score``, the score of its current window."""
+        threshold = float(self.threshold_at(episode.task, episode.t))
+        episode.last = verdict(score, threshold, episode.window.full)
 
     def batch(self, episodes: Sequence[EpisodeMonitor]) -> dict[str, Any]:
         """The detector batch of the episodes' current windows."""

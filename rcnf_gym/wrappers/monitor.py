@@ -1,10 +1,20 @@
-"""``RCNFMonitorWrapper``: score a sliding window of the last T frames with any ``Detector``.
+"""``RCNFMonitorWrapper`` and ``VectorRCNFMonitor``: score a sliding window of the last T frames
+with any ``Detector``; thin layers over the monitoring core (:mod:`rcnf_gym.monitoring`), which
+the SB3 monitor and the live and offline evaluations share, so all of them give the same scores,
+thresholds and verdicts on the same episode.
 
 Every reset's and step's ``info`` gets
 
 - ``anomaly_score`` (float): the detector's score of the window ending at this frame;
-- ``anomaly_threshold`` (float): the calibrated threshold of the current task, or the user's value;
+- ``anomaly_threshold`` (float): the threshold at this frame
+  (:func:`~rcnf_gym.monitoring.threshold_at`): the calibrated one of the current task (FailDetect:
+  its band's level at the frame), or the user's value;
 - ``anomaly_detected`` (bool): ``score > threshold`` once the window is full.
+
+The env must give what the monitor reads: Dict observations with ``points`` and ``robot_state``
+(checked when the monitor is built) and ``task_name`` in the reset info (checked at reset); an env
+that does not (CartPole, say) is refused with an :class:`~rcnf_gym.errors.IncompatibleEnvError`
+naming what is missing.
 
 Before T frames exist, the window is padded by repeating the episode's first frame (the robot is
 at rest after the settle steps, so the padded window looks like the start of a demonstration) and

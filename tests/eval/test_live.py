@@ -275,3 +275,18 @@ def test_cli_evaluate_live_wrong_task_runs_the_wrong_task_jobs(monkeypatch, tmp_
     assert seen["jobs"] == wrong_task_jobs(2, split="val") and seen["split"] == "val"
     with pytest.raises(ConflictingOptionsError, match="book task .5. only.*'3'"):
         main([*argv, "--tasks", "3", "--detectors", "runs/a", "--out", str(tmp_path)])
+
+
+def test_the_eval_package_exports_both_evaluations_and_live_is_split_along_its_jobs():
+    import importlib
+    import inspect
+
+    import rcnf_gym.eval.live as live
+    from rcnf_gym.eval import evaluate, evaluate_live
+
+    assert evaluate is importlib.import_module("rcnf_gym.eval.evaluate").evaluate
+    assert evaluate_live is live.evaluate_live and callable(evaluate)
+    for name in ("envs", "episodes", "runner", "parallel"):
+        module = importlib.import_module(f"rcnf_gym.eval.live.{name}")
+        assert len(inspect.getsource(module).splitlines()) < 250, name  # one job, one screenful or so
+    assert {"make_live_env", "run_live", "live_task", "LiveEpisode", "split_evenly"} <= set(live.__all__)
