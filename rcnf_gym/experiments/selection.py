@@ -74,7 +74,7 @@ def combine_members(
 ) -> Any:
     """Join one member per task from ``candidates`` (run folders or checkpoints) into a
     :class:`~rcnf_gym.detectors.per_task.PerTaskDetector` saved to ``out`` (``OUT/model.pt``);
-    returns it. Without ``select_on`` each task's member comes from the first candidate that knows
+    returns it. A member that judges several tasks (a model shared by some tasks) is taken whole. Without ``select_on`` each task's member comes from the first candidate that knows
     the task; with it (a validation ``results.json`` that scored every candidate under its run
     folder's name) from the candidate with the best :func:`task_figures` on that task."""
     from rcnf_gym.detectors import load
@@ -105,21 +105,25 @@ def combine_members(
         for task, name in picks.items():
             said = "  ".join(f"{n} {figures[n].get(task, float('nan')):.3f}" for n in names)
             log(f"{task[:60]:60s} {said}  -> {name}")
-    members = {}
+    members: dict[str, Any] = {}  # one entry per member detector, keyed by its first task
+    owner: dict[int, str] = {}
     for task, name in picks.items():
         member = by_task[name].get(task)
         if member is None:
             raise BadValueError(
                 f"candidate {name}", task, "a candidate that has a member for each task it is chosen for"
             )
-        extra = [t for t in member.tasks if t != task]
-        if extra:
+        others = [t for t in member.tasks if picks.get(t) != name]
+        if others:  # a member of several tasks is taken whole, for all of them or none
             raise BadValueError(
                 f"candidate {name}",
                 sorted(member.tasks),
-                f"one member per task (a per-task run); its member of {task} also knows {extra}",
+                f"a member whose tasks are all taken from it; its member of {task} also judges {others}, "
+                "taken from other candidates",
             )
-        members[task] = member
+        if id(member) not in owner:
+            owner[id(member)] = task
+            members[task] = member
     det = PerTaskDetector(members)
     written = det.save(checkpoint_path(out))
     log(f"{len(det.tasks)} tasks from {len(names)} candidates -> {written}")

@@ -235,3 +235,22 @@ def test_combine_select_on_from_the_command_line(workdir, capsys):
         main(
             ["combine", "--detectors", "runs/maha", "--select-on", "runs/v/results.json", "--out", "runs/c3"]
         )
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_combine_takes_a_shared_member_whole_or_not_at_all(workdir):
+    from rcnf_gym.detectors import load
+    from rcnf_gym.detectors.per_task import PerTaskDetector
+    from rcnf_gym.detectors.training import train_detector
+    from rcnf_gym.errors import BadValueError
+    from rcnf_gym.experiments.selection import combine_members
+
+    train_detector("mahalanobis", "demos.h5", "runs/shared", log=lambda s: None)
+    train_detector("mahalanobis", "demos.h5", "runs/pt", per_task=True, log=lambda s: None)
+    det = combine_members(["runs/shared", "runs/pt"], "runs/c1", log=lambda s: None)
+    assert sorted(det.tasks) == list(TASKS) and len(det.members) == 1  # the shared model, once
+    PerTaskDetector({"TASK_A": load("runs/pt/tasks/TASK_A/model.pt")}).save("runs/only_a/model.pt")
+    det = combine_members(["runs/only_a", "runs/pt"], "runs/c2", log=lambda s: None)
+    assert len(det.members) == 2
+    with pytest.raises(BadValueError, match="also judges"):
+        combine_members(["runs/only_a", "runs/shared"], "runs/c3", log=lambda s: None)
