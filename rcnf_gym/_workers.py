@@ -59,17 +59,39 @@ def _watch_parent(parent: int, sig: int, poll_s: float) -> None:
 
 def _init_worker(initializer: Callable[[], object] | None) -> None:
     exit_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle (it stops the pool)
     if initializer is not None:
         initializer()
 
 
-def process_pool(workers: int, initializer: Callable[[], object] | None = None) -> ProcessPoolExecutor:
+class WorkerPool(ProcessPoolExecutor):
+    """A process pool that, left by an exception (Ctrl-C included), stops its workers at once
+    instead of waiting for their running jobs; finished work stays where the jobs wrote it."""
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            return super().__exit__(exc_type, exc, tb)
+        self.terminate()
+        return False
+
+    def terminate(self) -> None:
+        """Cancel what has not started and end the worker processes now."""
+        processes = list((getattr(self, "_processes", None) or {}).values())
+        self.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+        for process in processes:
+            process.join(timeout=5)
+
+
+def process_pool(workers: int, initializer: Callable[[], object] | None = None) -> WorkerPool:
     """``workers`` spawned processes (never forked: MuJoCo's EGL context and torch's threads do not
     survive a fork) that exit when this process dies, each running ``initializer`` (a module-level
     function) after :func:`exit_with_parent`."""
     from multiprocessing import get_context
 
-    return ProcessPoolExecutor(
+    return WorkerPool(
         max_workers=workers,
         mp_context=get_context("spawn"),
         initializer=_init_worker,

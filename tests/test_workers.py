@@ -95,3 +95,45 @@ def test_exit_with_parent_arms_the_kernel_signal():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert int(out.stdout) == signal.SIGTERM
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("to", ["group", "parent"])
+@pytest.mark.parametrize("kind", ["backend", "collect"])
+def test_ctrl_c_stops_the_workers_at_once_and_quietly(tmp_path, kind, to):
+    """SIGINT to the whole process group (a terminal's Ctrl-C) or to the parent alone (``kill -INT``)
+    ends the parent within seconds although the workers' jobs would run two more minutes, and no
+    worker prints a traceback."""
+    body = "\n".join("    " + line for line in PARENTS[kind].splitlines())
+    code = (
+        f"FOLDER = {str(tmp_path)!r}\nimport sys\ntry:\n{body}\n"
+        "except KeyboardInterrupt:\n    print('interrupted', file=sys.stderr)\n    sys.exit(130)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SUPPORT), str(ROOT)])}
+    parent = subprocess.Popen(
+        [sys.executable, "-c", code], env=env, cwd=ROOT, stdin=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    pids: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(pids) < 2:
+            assert time.monotonic() < deadline, "the two workers never started"
+            assert parent.poll() is None, f"the parent ended early (status {parent.returncode})"
+            time.sleep(0.1)
+            pids = [int(p.stem) for p in tmp_path.glob("*.pid")]
+        start = time.monotonic()
+        (os.killpg if to == "group" else os.kill)(parent.pid, signal.SIGINT)
+        _, stderr = parent.communicate(timeout=30)
+        assert parent.returncode == 130 and time.monotonic() - start < 15, (parent.returncode, stderr)
+        assert "Traceback" not in stderr, stderr
+        deadline = time.monotonic() + 10
+        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not [p for p in pids if _alive(p)], "workers outlived the interrupt"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        for pid in pids:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)

@@ -148,9 +148,12 @@ class LocalBackend(Backend):
                 results[i] = future.result()
                 if on_result is not None:
                     on_result(i, results[i])
-        except BaseException:
+        except BaseException as err:
             for future in futures:
                 future.cancel()
+            if isinstance(err, KeyboardInterrupt) and self._pool is not None:
+                self._pool.terminate()  # Ctrl-C: do not wait for the running jobs
+                self._pool = None
             raise
         return results
 
