@@ -51,6 +51,7 @@ nav:
       - Detectors: api/detectors.md
       - Data: api/data.md
       - Evaluation: api/eval.md
+      - Experiments: api/experiments.md
       - Errors: api/errors.md
   - Changelog: changelog.md
 

@@ -3,8 +3,8 @@
     python scripts/reference_settings.py --model runs/knn --data data/libero10_demos.h5 \
         --val runs/val_eval12 data/libero_anomaly10_val.h5 --k 1 5 20 --reach none 0.5 0.9 0.99
 
-Scores the calibration windows with the base detector once, then for each (k, reach) builds the
-reference and thresholds as ``StateReferencedDetector.calibrate`` does and prints the pooled AUC / AP
+For each (k, reach) builds the reference and thresholds with ``StateReferencedDetector.calibrate``
+(the base detector scores the calibration windows again for each setting) and prints the pooled AUC / AP
 of ``evaluate``'s ``summarize`` on the validation episodes (the base's per-frame scores are read from
 ``evaluate``'s cache in EVAL_DIR: run ``rcnf-gym evaluate --benchmark BENCH --detectors MODEL --out
 EVAL_DIR`` first), with the per-episode TPR / TNR at the calibrated thresholds. Validation only: the
@@ -22,7 +22,7 @@ import numpy as np
 from rcnf_gym.data.episodes import iter_episodes
 from rcnf_gym.detectors import load
 from rcnf_gym.detectors.state_reference import StateReferencedDetector, state_features
-from rcnf_gym.detectors.training import open_splits
+from rcnf_gym.detectors.training import CalibrationOptions, open_splits
 from rcnf_gym.eval.evaluate import cached_scores, checkpoint_path
 from rcnf_gym.eval.metrics import summarize
 from rcnf_gym.eval.offline import score_benchmark
@@ -42,7 +42,6 @@ def main() -> None:
     base = load(checkpoint_path(args.model))
     det = StateReferencedDetector(base)
     splits = open_splits(args.data, det.window, 1, getattr(base, "tasks", None), pad_start=True)
-    parts = [det._windows(splits[name], 256, prefix) for name, prefix in (("calib1", "s1"), ("calib2", "s2"))]
     eval_dir, bench = args.val
     episodes = list(score_benchmark(base, bench, cached=cached_scores(args.model, bench, eval_dir)))
     features = {
@@ -59,8 +58,8 @@ def main() -> None:
     row("raw", summarize(episodes, det.window - 1))
     for k in args.k:
         for reach in args.reach:
-            det.k, det.reach = k, None if reach.lower() == "none" else float(reach)
-            det._calibrate_on(parts, 0.05, "episode", True)
+            det = StateReferencedDetector(base, k=k, reach=None if reach.lower() == "none" else float(reach))
+            CalibrationOptions().apply(det, splits)
             referenced = []
             for e in episodes:
                 task = base.resolve_task(e.task)

@@ -52,3 +52,12 @@ def test_every_setting_is_stated_in_the_file(path):
                 if spec.default is not None and key not in table and key not in shared
             ]
             assert not implicit, f"{path.name} [{stage}.{name}] leaves {implicit} to their defaults"
+
+
+def test_the_docs_name_every_file_and_every_key():
+    page = (EXPERIMENTS.parent / "docs" / "experiments" / "index.md").read_text()
+    for path in FILES:
+        assert f"`experiments/{path.name}`" in page, path.name
+    for stage, keys in SCHEMA.items():
+        row = next(line for line in page.splitlines() if line.startswith(f"| `{stage}` |"))
+        assert all(f"`{key}`" in row for key in keys), stage
