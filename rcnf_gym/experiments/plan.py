@@ -307,7 +307,11 @@ def status(planned: PlannedStep) -> tuple[bool, str]:
     """
     step = planned.step
     if step.stage in ("data", "benchmark"):
-        if _data_done(step):
+        try:
+            done = _data_done(step)
+        except OSError as err:  # e.g. another process is writing the file
+            return False, f"to run: {step.settings['out']} cannot be read now ({err})"
+        if done:
             return True, f"done: every episode is in {step.settings['out']}"
         return False, f"to run: collect into {step.settings['out']} (keeps the episodes done)"
     record = read_record(planned)

@@ -1,19 +1,15 @@
 """Running an experiment file: each step by the library function that does its work, skipping what is done.
 
-=========== =====================================================================================
-stage       library call
-=========== =====================================================================================
-data        :func:`rcnf_gym.data.collect.collect` of :func:`~rcnf_gym.data.jobs.demo_jobs`
-benchmark   :func:`~rcnf_gym.data.collect.collect` of :func:`~rcnf_gym.data.benchmark.benchmark_jobs`
-            (or :func:`~rcnf_gym.data.wrong_task.wrong_task_jobs`)
-train       :func:`rcnf_gym.detectors.training.train_detector` (calibrates at the end)
-combine     :func:`rcnf_gym.experiments.selection.combine_members`, or a
-            :class:`~rcnf_gym.detectors.per_task.PerTaskDetector` of the detectors as they are
-calibrate   :meth:`rcnf_gym.detectors.training.CalibrationOptions.apply`
-reference   :class:`rcnf_gym.detectors.state_reference.StateReferencedDetector`, calibrated
-evaluate    :func:`rcnf_gym.eval.evaluate.evaluate`
-plots       :func:`rcnf_gym.eval.report.plot_per_task_auc`
-=========== =====================================================================================
+| stage | library call |
+| --- | --- |
+| data | :func:`rcnf_gym.data.collect.collect` of :func:`~rcnf_gym.data.jobs.demo_jobs` |
+| benchmark | :func:`~rcnf_gym.data.collect.collect` of :func:`~rcnf_gym.data.benchmark.benchmark_jobs` (or :func:`~rcnf_gym.data.wrong_task.wrong_task_jobs`) |
+| train | :func:`rcnf_gym.detectors.training.train_detector` (calibrates at the end) |
+| combine | :func:`rcnf_gym.experiments.selection.combine_members`, or a :class:`~rcnf_gym.detectors.per_task.PerTaskDetector` of the detectors as they are |
+| calibrate | :meth:`rcnf_gym.detectors.training.CalibrationOptions.apply` |
+| reference | :class:`rcnf_gym.detectors.state_reference.StateReferencedDetector`, calibrated |
+| evaluate | :func:`rcnf_gym.eval.evaluate.evaluate` |
+| plots | :func:`rcnf_gym.eval.report.plot_per_task_auc` |
 
 Collection and training resume from what an interrupted run left; every finished step writes a
 record (``EXPERIMENT_OUT/steps/STAGE.NAME.json``) so that a rerun skips it while its settings and
