@@ -39,6 +39,7 @@ dry run: nothing was run
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -333,6 +334,11 @@ def run_experiment(
     if problems:  # before any work
         raise ConflictingOptionsError(problems[0])
     write_resolved(exp)
+    if exp.threads:  # this process and the workers it starts
+        os.environ["OMP_NUM_THREADS"] = str(exp.threads)
+        import torch
+
+        torch.set_num_threads(exp.threads)
     ran = []
     for planned in chosen:
         if planned.label not in pending:

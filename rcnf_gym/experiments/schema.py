@@ -26,6 +26,7 @@ rcnf_gym.errors.UnknownNameError: tiny.toml [train.knn]: unknown name 'strid'; e
 
 from __future__ import annotations
 
+import copy
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -149,6 +150,7 @@ EXPERIMENT_KEYS = {
     "description": Key(str, "", "what it reproduces"),
     "out": Key(str, None, "folder of experiment.resolved.json and the step records (default: runs/NAME)"),
     "uses": Key(list, [], "experiment files (relative to this one) whose steps make inputs of this one"),
+    "threads": Key(int, None, "torch threads a process (OMP_NUM_THREADS); default: torch's own"),
 }
 
 
@@ -184,6 +186,7 @@ class Experiment:
     path: Path | None = None
     uses: list[Experiment] = field(default_factory=list)
     use_paths: list[str] = field(default_factory=list)
+    threads: int | None = None
 
     def resolved(self) -> dict[str, Any]:
         """Every setting of every step, defaults filled in: what ``experiment.resolved.json`` holds."""
@@ -193,6 +196,7 @@ class Experiment:
                 "description": self.description,
                 "out": self.out.as_posix(),
                 "uses": list(self.use_paths),
+                "threads": self.threads,
             }
         }
         for step in self.steps:
@@ -258,7 +262,7 @@ def _check_table(
                 f"{where} {key}", None, f"{_type_name(spec.type)} ({spec.doc}); the key is required"
             )
         else:
-            settings[key] = spec.default
+            settings[key] = copy.deepcopy(spec.default)
     return settings
 
 
@@ -334,7 +338,9 @@ def parse_experiment(text: str, source: str | Path = "<experiment>") -> Experime
             src, "no steps", f"at least one [STAGE.NAME] table, STAGE one of {', '.join(STAGES)}"
         )
     out = Path(head["out"]) if head["out"] is not None else Path("runs") / head["name"]
-    exp = Experiment(head["name"], head["description"], out, steps, Path(source))
+    if head["threads"] is not None and head["threads"] < 1:
+        raise BadValueError(f"{src} [experiment] threads", head["threads"], "an integer >= 1")
+    exp = Experiment(head["name"], head["description"], out, steps, Path(source), threads=head["threads"])
     exp.use_paths = list(head["uses"])
     return exp
 

@@ -10,7 +10,7 @@ import pytest
 from rcnf_gym.cli import main
 from rcnf_gym.experiments.plan import build_plan
 from rcnf_gym.experiments.runner import run_experiment
-from rcnf_gym.experiments.schema import SCHEMA, STAGES, load_experiment
+from rcnf_gym.experiments.schema import EXPERIMENT_KEYS, SCHEMA, STAGES, load_experiment
 
 EXPERIMENTS = Path(__file__).parents[2] / "experiments"
 FILES = sorted(EXPERIMENTS.glob("*.toml"))
@@ -43,6 +43,7 @@ def test_dry_run_plans_every_step_and_runs_nothing(path, tmp_path, monkeypatch, 
 def test_every_setting_is_stated_in_the_file(path):
     """Each step states every key that has a default (in its table or its stage's [defaults])."""
     data = tomllib.loads(path.read_text())
+    assert set(data["experiment"]) == set(EXPERIMENT_KEYS), path.name
     for stage in STAGES:
         shared = data.get("defaults", {}).get(stage, {})
         for name, table in data.get(stage, {}).items():

@@ -46,6 +46,7 @@ EVAL = '[evaluate.test]\nbenchmark = "bench.h5"\ndetectors = ["runs/knn"]\nout =
         (HEAD + '[combine.c]\nout = "runs/c"\n', BadValueError, "exactly one of the two keys"),
         (HEAD + EVAL.replace('["runs/knn"]', "[]"), BadValueError, "at least one detector"),
         (HEAD, BadValueError, "at least one [STAGE.NAME] table"),
+        (HEAD.replace('"x"', '"x"\nthreads = 0') + KNN, BadValueError, "[experiment] threads: got 0"),
         ('[experiment]\nname = "x"\n[train.knn\n', CorruptFileError, "not valid TOML"),
     ],
 )
