@@ -1,6 +1,7 @@
 """The ``rcnf-gym`` command line, one module per command group: :mod:`~rcnf_gym.cli.data`
 (collect, build-benchmark, stats, show-episode, rollout), :mod:`~rcnf_gym.cli.train` (train,
-calibrate, reference, combine), :mod:`~rcnf_gym.cli.evaluate`, :mod:`~rcnf_gym.cli.demo`.
+calibrate, reference, combine), :mod:`~rcnf_gym.cli.evaluate`, :mod:`~rcnf_gym.cli.demo`,
+:mod:`~rcnf_gym.cli.experiments` (run).
 
 :func:`build_parser` is the parser, :func:`main` runs a command and raises (what Python code and
 tests call), :func:`run` is the console entry point (one line per user error, exit status 2).
