@@ -333,7 +333,8 @@ def run_experiment(
         return []
     if problems:  # before any work
         raise ConflictingOptionsError(problems[0])
-    write_resolved(exp)
+    for owner in {id(p.experiment): p.experiment for p in plan.steps}.values():
+        write_resolved(owner)  # each experiment's settings beside its records
     if exp.threads:  # this process and the workers it starts
         os.environ["OMP_NUM_THREADS"] = str(exp.threads)
         import torch

@@ -254,3 +254,26 @@ def test_combine_takes_a_shared_member_whole_or_not_at_all(workdir):
     assert len(det.members) == 2
     with pytest.raises(BadValueError, match="also judges"):
         combine_members(["runs/only_a", "runs/shared"], "runs/c3", log=lambda s: None)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_uses_runs_the_other_files_steps_that_make_the_inputs(workdir):
+    Path("base.toml").write_text(
+        '[experiment]\nname = "base"\n'
+        '[train.knn]\nkind = "knn"\ndata = "demos.h5"\nout = "runs/knn"\n'
+        '[train.unused]\nkind = "mahalanobis"\ndata = "demos.h5"\nout = "runs/unused"\n'
+    )
+    Path("top.toml").write_text(
+        '[experiment]\nname = "top"\nuses = ["base.toml"]\n'
+        '[evaluate.test]\nbenchmark = "bench.h5"\ndetectors = ["runs/knn"]\nout = "runs/eval"\nworkers = 1\n'
+    )
+    assert run_experiment("top.toml", progress=False, log=lambda s: None) == [
+        "base:train.knn",
+        "evaluate.test",
+    ]
+    assert not Path("runs/unused").exists()  # not needed by top.toml
+    assert Path("runs/base/steps/train.knn.json").is_file()
+    assert json.loads(Path("runs/base/experiment.resolved.json").read_text())["experiment"]["name"] == "base"
+    assert json.loads(Path("runs/top/experiment.resolved.json").read_text())["experiment"]["uses"] == [
+        "base.toml"
+    ]
