@@ -297,6 +297,18 @@ def episode_jobs(step: Step) -> list[Any]:
     )
 
 
+def _untrained_members(step: Step) -> list[str]:
+    """The tasks of a per-task train step without a member ``OUT/tasks/TASK/model.pt``."""
+    from rcnf_gym.experiments.runner import train_tasks
+
+    try:
+        tasks = train_tasks(step)
+    except (OSError, ValueError, KeyError):
+        return []  # the data cannot be read: leave the step to the run (that reports it)
+    out = Path(step.settings["out"])
+    return [t for t in tasks if not (out / "tasks" / t / "model.pt").is_file()]
+
+
 def status(planned: PlannedStep) -> tuple[bool, str]:
     """``(done, why)``: whether the step can be skipped, and a few words saying why (or why not).
 
@@ -323,7 +335,14 @@ def status(planned: PlannedStep) -> tuple[bool, str]:
             )
         if record is not None and record.get("hash") != settings_hash(step):
             return False, f"stale: {step.settings['out']} was trained with other settings"
-        return True, "done" if record else f"done: {missing or products(step)[0].as_posix()} exists"
+        if record is None and step.settings["per_task"]:  # a lane's share, or every task?
+            untrained = _untrained_members(step)
+            if untrained:
+                return (
+                    False,
+                    f"to run: {len(untrained)} tasks are not trained yet (resumes from what is there)",
+                )
+        return True, "done" if record else f"done: {products(step)[0].as_posix()} exists"
     if missing:
         return False, "to run"
     if record is None:

@@ -72,7 +72,7 @@ def describe(step: Step) -> str:
     if step.stage == "train":
         sizes = ", ".join(f"{k} {s[k]}" for k in ("epochs", "stride") if s[k] is not None)
         extra = "".join(f", {k}={v}" for k, v in sorted(s["settings"].items()))
-        per = " per task" if s["per_task"] else ""
+        per = (" per task" + (f" in {s['lanes']} lanes" if s["lanes"] > 1 else "")) if s["per_task"] else ""
         abl = f" ({s['ablation']})" if s["ablation"] != "full" else ""
         return f"train_detector {s['kind']}{abl}{per} on {s['data']} (tasks {s['tasks']}, {sizes}{extra}) -> {s['out']}"
     if step.stage == "combine":
@@ -143,7 +143,75 @@ def _collect(step: Step, progress: bool, log: Callable[[str], None]) -> None:
     )
 
 
+def train_tasks(step: Step) -> list[str]:
+    """The task names a train step trains: its ``tasks``, or (``"data"``) every task with training
+    episodes in its data file."""
+    names = _task_names(step.settings["tasks"])
+    if names is not None:
+        return names
+    from rcnf_gym.data.episodes import episode_index
+
+    index = episode_index(step.settings["data"])
+    return list(dict.fromkeys(a["task_name"] for a in index.values() if a.get("split") == "train"))
+
+
+def _lane(kwargs: dict[str, Any], tasks: list[str], log_path: str) -> None:
+    """One training lane (a spawned process): each of ``tasks`` trained on its own into
+    ``OUT/tasks/TASK``, as ``train_detector(per_task=True)`` trains its members (a member that is
+    there already is kept)."""
+    from dataclasses import replace
+
+    from rcnf_gym.detectors.training import train_detector
+
+    out = Path(kwargs["out"])
+    options = kwargs["options"]
+    with open(log_path, "a") as f:
+
+        def log(line: str) -> None:
+            print(line, file=f, flush=True)
+
+        for task in tasks:
+            member = out / "tasks" / task
+            if (member / "model.pt").is_file():
+                log(f"{task}: trained already ({member / 'model.pt'})")
+                continue
+            log(f"{task}")
+            one = {**kwargs, "out": member, "tasks": [task], "per_task": False}
+            one["options"] = replace(options, resume=kwargs["kind"] == "rcnf")
+            train_detector(**one, log=log)
+
+
+def _train_lanes(kwargs: dict[str, Any], tasks: list[str], lanes: int, log: Callable[[str], None]) -> None:
+    """Train the tasks of a per-task step in ``lanes`` processes at once (one core each); the join
+    into ``OUT/model.pt`` comes after, in this process."""
+    import multiprocessing
+
+    out = Path(kwargs["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    shares = [tasks[i::lanes] for i in range(lanes) if tasks[i::lanes]]
+    ctx = multiprocessing.get_context("spawn")
+    procs = []
+    for i, share in enumerate(shares, 1):
+        log_path = out / f"lane{i}.log"
+        log(f"lane {i}: {len(share)} tasks, log in {log_path}")
+        proc = ctx.Process(target=_lane, args=(kwargs, share, str(log_path)))
+        proc.start()
+        procs.append((proc, log_path))
+    try:
+        for proc, _ in procs:
+            proc.join()
+    finally:
+        for proc, _ in procs:
+            if proc.is_alive():
+                proc.terminate()
+    failed = [str(p) for proc, p in procs if proc.exitcode != 0]
+    if failed:
+        raise RuntimeError(f"training lanes failed; see {', '.join(failed)}")
+
+
 def _train(step: Step, progress: bool, log: Callable[[str], None]) -> None:
+    from dataclasses import replace
+
     from rcnf_gym.detectors.training import TrainOptions, train_detector
 
     s = step.settings
@@ -160,10 +228,10 @@ def _train(step: Step, progress: bool, log: Callable[[str], None]) -> None:
     config = dict(s["settings"])
     if "down_dims" in config:
         config["down_dims"] = tuple(config["down_dims"])
-    train_detector(
-        s["kind"],
-        s["data"],
-        s["out"],
+    kwargs = dict(
+        kind=s["kind"],
+        data=s["data"],
+        out=s["out"],
         config=config,
         ablation=s["ablation"],
         tasks=_task_names(s["tasks"]),
@@ -171,8 +239,12 @@ def _train(step: Step, progress: bool, log: Callable[[str], None]) -> None:
         per_task=s["per_task"],
         options=options,
         calibration=_calibration(s) if s["calibrate"] else None,
-        log=log,
     )
+    if s["per_task"] and s["lanes"] > 1:
+        lane_options = replace(options, progress=False)
+        _train_lanes({**kwargs, "options": lane_options}, train_tasks(step), s["lanes"], log)
+        kwargs["tasks"] = train_tasks(step)  # every member is trained: this joins them
+    train_detector(**kwargs, log=log)
 
 
 def _combine(step: Step, log: Callable[[str], None]) -> None:

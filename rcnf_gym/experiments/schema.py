@@ -95,6 +95,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "tasks": Key(str, "data", "'data' (every task in the file) or a --tasks value"),
         "stride": Key(int, 1, "frames between consecutive training windows"),
         "per_task": Key(bool, False, "one detector per task (OUT/tasks/TASK), joined in OUT/model.pt"),
+        "lanes": Key(int, 1, "per_task: training processes, each a share of the tasks (one core each)"),
         "epochs": Key(int, None, "neural kinds: epochs (default: the kind's training config)"),
         "batch_size": Key(int, None, "neural kinds: batch size"),
         "lr": Key(float, None, "neural kinds: peak learning rate"),
@@ -282,9 +283,11 @@ def _check_step(where: str, stage: str, settings: dict[str, Any]) -> None:
         raise BadValueError(
             f"{where} anomalies", settings["anomalies"], "no anomalies with wrong_task = true"
         )
-    for key in ("episodes", "stride", "workers", "num_points", "k", "epochs", "batch_size"):
+    for key in ("episodes", "stride", "workers", "num_points", "k", "epochs", "batch_size", "lanes"):
         if settings.get(key) is not None and settings[key] < 1:
             raise BadValueError(f"{where} {key}", settings[key], "an integer >= 1")
+    if stage == "train" and settings["lanes"] > 1 and not settings["per_task"]:
+        raise BadValueError(f"{where} lanes", settings["lanes"], "1 unless per_task = true")
     if stage == "train":
         from rcnf_gym.detectors.training import resolve_config
         from rcnf_gym.errors import UserError

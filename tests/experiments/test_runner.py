@@ -277,3 +277,22 @@ def test_uses_runs_the_other_files_steps_that_make_the_inputs(workdir):
     assert json.loads(Path("runs/top/experiment.resolved.json").read_text())["experiment"]["uses"] == [
         "base.toml"
     ]
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_per_task_step_trains_in_lanes_then_joins_and_a_partial_run_is_not_done(workdir):
+    from rcnf_gym.detectors import load
+
+    Path("lanes.toml").write_text(
+        '[experiment]\nname = "lanes"\n'
+        '[train.pt]\nkind = "mahalanobis"\ndata = "demos.h5"\nout = "runs/pt"\nper_task = true\nlanes = 2\n'
+    )
+    assert run_experiment("lanes.toml", progress=False, log=lambda s: None) == ["train.pt"]
+    assert sorted(load("runs/pt/model.pt").tasks) == list(TASKS)
+    assert Path("runs/pt/lane1.log").is_file() and Path("runs/pt/lane2.log").is_file()
+    lines: list[str] = []
+    Path("runs/lanes/steps/train.pt.json").unlink()  # as if made outside this runner: its members decide
+    for member in Path("runs/pt/tasks/TASK_B").iterdir():
+        member.unlink()
+    run_experiment("lanes.toml", dry_run=True, log=lines.append)
+    assert "[1/1] train.pt  to run: 1 tasks are not trained yet" in lines[1]
