@@ -106,7 +106,10 @@ def test_ctrl_c_stops_the_workers_at_once_and_quietly(tmp_path, kind, to):
     worker prints a traceback."""
     body = "\n".join("    " + line for line in PARENTS[kind].splitlines())
     code = (
-        f"FOLDER = {str(tmp_path)!r}\nimport sys\ntry:\n{body}\n"
+        f"FOLDER = {str(tmp_path)!r}\nimport signal, sys\n"
+        # as in a terminal: a background job (nohup, &) inherits SIGINT ignored
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\ntry:\n"
+        f"{body}\n"
         "except KeyboardInterrupt:\n    print('interrupted', file=sys.stderr)\n    sys.exit(130)\n"
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SUPPORT), str(ROOT)])}
