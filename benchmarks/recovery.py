@@ -51,6 +51,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -491,7 +492,10 @@ def main() -> None:
     for note in skipped:
         print(f"skipped: {note}")
     if not plan:
-        raise SystemExit("error: no scenario applies to any task asked for")
+        print(
+            "recovery.py: error: no scenario applies to any task asked for (see --scenario)", file=sys.stderr
+        )
+        raise SystemExit(2)
     tasks = list(plan)
     ckpt, origin = find_detector(args, tasks)
     detector = load(ckpt)
