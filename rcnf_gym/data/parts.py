@@ -28,8 +28,9 @@ def parts_dir_for(out: Path) -> Path:
 
 def write_text_atomic(path: Path, text: str) -> None:
     """Write ``path`` whole or not at all (a hidden temp file beside it, then a rename), so a
-    killed collection never leaves a half record that a rerun would read."""
-    tmp = path.with_name(f".{path.name}.tmp")
+    killed collection never leaves a half record that a rerun would read. The temp file's name
+    holds the process id, so two processes writing the same path do not trip over each other."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
 

@@ -425,13 +425,12 @@ SETTINGS_FILE = "train_config.json"
 def save_settings(out: Path, record: Mapping[str, Any]) -> Path:
     """Write the resolved settings of a training run to ``OUT/train_config.json`` (atomically)."""
     import json
-    import os
+
+    from rcnf_gym.data.parts import write_text_atomic
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / SETTINGS_FILE
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(record, indent=1, default=list) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(record, indent=1, default=list) + "\n")
     return path
 
 
