@@ -60,11 +60,11 @@ def _windows(det: Any, n: int, seed: int = 0) -> dict[str, Any]:
 def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, Any]:
     import torch
 
-    from rcnf_gym.detectors.rcnf.detector import _NLL
+    from rcnf_gym.detectors.rcnf.detector import NegLogLikelihood
     from rcnf_gym.detectors.rcnf.point_pool import MODES, pooling
 
     x, s, tau = det.inputs(_windows(det, batch_size))
-    traced, eager = det.scorer(1), _NLL(det.model.eval())
+    traced, eager = det.scorer(1), NegLogLikelihood(det.model.eval())
 
     def way(mode: str):
         def run() -> torch.Tensor:

@@ -32,7 +32,7 @@ from rcnf_gym.data.jobs import (
 )
 from rcnf_gym.data.parts import done_jobs, merge, output_attrs, parts_dir_for
 from rcnf_gym.data.rollout import IDLE_STEPS, MAX_STEPS, make_task_env, run_expert_episode
-from rcnf_gym.data.worker import _WORKER_ENVS, collect_one, run_jobs
+from rcnf_gym.data.worker import collect_one, run_jobs
 from rcnf_gym.envs.tasks import ALL_TASKS, FETCH_TASKS, INDEXED_TASKS, LIBERO10_TASKS
 
 __all__ = [
@@ -45,7 +45,6 @@ __all__ = [
     "MAX_STEPS",
     "SEED_BASE",
     "SPLITS",
-    "_WORKER_ENVS",
     "EpisodeJob",
     "collect",
     "collect_one",

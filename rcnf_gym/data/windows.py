@@ -189,12 +189,12 @@ def iter_batches(dataset: WindowDataset, batch_size: int) -> Iterable[dict[str, 
         yield to_batch(dataset, np.arange(start, min(start + batch_size, len(dataset))))
 
 
-def _is_torch(x: Any) -> bool:
+def is_torch(x: Any) -> bool:
     return type(x).__module__.split(".")[0] == "torch"
 
 
 def _all_finite(x: Any) -> bool:
-    if _is_torch(x):
+    if is_torch(x):
         import torch
 
         return bool(torch.isfinite(x).all())
@@ -233,7 +233,9 @@ def check_batch(batch: Mapping[str, Any], window: int | None = None, num_points:
     if B == 0:  # a detector has nothing to score; say so rather than fail deep in its model
         from rcnf_gym.errors import BadValueError
 
-        raise BadValueError("window batch", f"0 windows (points of shape {ps})", "at least one window (B >= 1)")
+        raise BadValueError(
+            "window batch", f"0 windows (points of shape {ps})", "at least one window (B >= 1)"
+        )
     if tuple(rs.shape) != (B, ps[1], ROBOT_STATE_DIM):
         raise ValueError(
             f"robot_state must have shape (B={B}, T={ps[1]}, {ROBOT_STATE_DIM}); got {tuple(rs.shape)}"
@@ -243,7 +245,7 @@ def check_batch(batch: Mapping[str, Any], window: int | None = None, num_points:
         raise ValueError(f"task must be a sequence of B={B} strings; got {got}")
     for name, arr in (("points", pts), ("robot_state", rs)):
         if not _all_finite(arr):
-            a = np.asarray(arr.detach().cpu() if _is_torch(arr) else arr, dtype=np.float64)
+            a = np.asarray(arr.detach().cpu() if is_torch(arr) else arr, dtype=np.float64)
             where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
             raise ValueError(f"{name} must be finite; found {a[where]} at index {where}")
     return B

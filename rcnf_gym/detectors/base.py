@@ -47,7 +47,8 @@ def register_detector(kind: str, target: str) -> None:
     _REGISTRY[kind] = target
 
 
-def _resolve(kind: str) -> type[Detector]:
+def detector_class(kind: str) -> type[Detector]:
+    """The registered :class:`Detector` subclass of ``kind`` (imported on first use)."""
     if kind not in _REGISTRY:
         raise CheckpointError(f"unknown detector kind {kind!r}; known kinds: {sorted(_REGISTRY)}")
     module, _, name = _REGISTRY[kind].partition(":")
@@ -133,7 +134,7 @@ def load(path: str | os.PathLike) -> Detector:
     FileNotFoundError: no detector checkpoint at 'no/such/model.pt'
     """
     ckpt = read_checkpoint(path)
-    return _resolve(ckpt["kind"]).from_checkpoint(ckpt)
+    return detector_class(ckpt["kind"]).from_checkpoint(ckpt)
 
 
 def from_bytes(data: bytes) -> Detector:
@@ -148,7 +149,7 @@ def from_bytes(data: bytes) -> Detector:
     except Exception as e:
         raise CheckpointError(f"not a readable detector checkpoint: {type(e).__name__}: {e}") from e
     ckpt = checked_checkpoint(ckpt, "the checkpoint bytes")
-    return _resolve(ckpt["kind"]).from_checkpoint(ckpt)
+    return detector_class(ckpt["kind"]).from_checkpoint(ckpt)
 
 
 class Detector(abc.ABC):

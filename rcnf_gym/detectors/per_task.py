@@ -28,14 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from rcnf_gym.data.windows import WindowDataset, _is_torch, check_batch
-from rcnf_gym.detectors.base import CheckpointError, Detector, _resolve, checked_checkpoint
+from rcnf_gym.data.windows import WindowDataset, check_batch, is_torch
+from rcnf_gym.detectors.base import CheckpointError, Detector, checked_checkpoint, detector_class
 
 
 def _take(value: Any, idx: np.ndarray) -> Any:
     """Rows ``idx`` of a batch entry: an array or tensor (indexed) or a sequence (a list)."""
     if hasattr(value, "shape"):
-        if _is_torch(value):
+        if is_torch(value):
             import torch
 
             return value[torch.as_tensor(idx, dtype=torch.long, device=value.device)]
@@ -140,7 +140,7 @@ class PerTaskDetector(Detector):
         built = {}
         for name, sub in members.items():
             sub = checked_checkpoint(sub, f"member {name!r}")
-            built[name] = _resolve(sub["kind"]).from_checkpoint(sub)
+            built[name] = detector_class(sub["kind"]).from_checkpoint(sub)
         det = cls(built)
         det._restore_common(ckpt)
         return det

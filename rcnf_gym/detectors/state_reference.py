@@ -39,7 +39,13 @@ from typing import Any
 import numpy as np
 
 from rcnf_gym.data.windows import WindowDataset, check_batch, iter_batches
-from rcnf_gym.detectors.base import CheckpointError, Detector, _resolve, calibration_mode, checked_checkpoint
+from rcnf_gym.detectors.base import (
+    CheckpointError,
+    Detector,
+    calibration_mode,
+    checked_checkpoint,
+    detector_class,
+)
 
 
 def state_features(robot_state: Any) -> np.ndarray:
@@ -317,7 +323,9 @@ class StateReferencedDetector(Detector):
             raise CheckpointError("a 'state_referenced' checkpoint needs a 'reference' mapping")
         base = checked_checkpoint(base, "its base detector")
         config = ckpt["config"]
-        det = cls(_resolve(base["kind"]).from_checkpoint(base), k=int(config["k"]), reach=config.get("reach"))
+        det = cls(
+            detector_class(base["kind"]).from_checkpoint(base), k=int(config["k"]), reach=config.get("reach")
+        )
         det.reference = {
             str(task): _Reference(
                 np.asarray(ref["features"]), np.asarray(ref["scores"]), reach=ref.get("reach")

@@ -14,7 +14,8 @@ import torch.nn.functional as F
 from torch import nn
 
 
-def _lin(layer: nn.Linear, x: torch.Tensor) -> torch.Tensor:
+def apply_linear(layer: nn.Linear, x: torch.Tensor) -> torch.Tensor:
+    """``layer(x)`` without ``nn.Module.__call__``'s overhead."""
     return F.linear(x, layer.weight, layer.bias)  # skips nn.Module.__call__: ~2 us a call at batch 1
 
 
@@ -31,7 +32,7 @@ class MLP(nn.Module):
         self.fc2 = nn.Linear(hidden, d_out)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return _lin(self.fc2, F.gelu(_lin(self.fc1, x), approximate="tanh"))
+        return apply_linear(self.fc2, F.gelu(apply_linear(self.fc1, x), approximate="tanh"))
 
 
 class Attention(nn.Module):
@@ -48,9 +49,11 @@ class Attention(nn.Module):
         return t.unflatten(-1, (self.heads, -1)).transpose(1, 2)
 
     def forward(self, x: torch.Tensor, memory: torch.Tensor) -> torch.Tensor:
-        k, v = _lin(self.kv, memory).chunk(2, dim=-1)
-        h = F.scaled_dot_product_attention(self._split(_lin(self.q, x)), self._split(k), self._split(v))
-        return _lin(self.out, h.transpose(1, 2).flatten(2))
+        k, v = apply_linear(self.kv, memory).chunk(2, dim=-1)
+        h = F.scaled_dot_product_attention(
+            self._split(apply_linear(self.q, x)), self._split(k), self._split(v)
+        )
+        return apply_linear(self.out, h.transpose(1, 2).flatten(2))
 
 
 class Block(nn.Module):

@@ -37,7 +37,9 @@ EAGER_BATCH = 32
 """Batches of at least this many windows are scored eagerly on a CPU (chunked per-point layer)."""
 
 
-class _NLL(torch.nn.Module):
+class NegLogLikelihood(torch.nn.Module):
+    """A window batch's negative log-likelihood under ``flow``: the module the scorer traces."""
+
     def __init__(self, flow: RCNF) -> None:
         super().__init__()
         self.flow = flow
@@ -126,9 +128,9 @@ class RCNFDetector(Detector):
         if model.training:  # (model.eval() walks every submodule: ~1 ms, so only when needed)
             model.eval()
         if batch_size >= EAGER_BATCH and self.device.type == "cpu":
-            return _NLL(model)
+            return NegLogLikelihood(model)
         if self._scorer is None:
-            self._scorer = _NLL(model)
+            self._scorer = NegLogLikelihood(model)
             if self.jit:
                 self._scorer = self._trace(self._scorer) or self._scorer
         return self._scorer

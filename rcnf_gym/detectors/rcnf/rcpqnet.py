@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rcnf_gym.detectors.rcnf.blocks import Block, MultiStreamGRU, _lin
+from rcnf_gym.detectors.rcnf.blocks import Block, MultiStreamGRU, apply_linear
 from rcnf_gym.detectors.rcnf.config import RCNFConfig
 from rcnf_gym.detectors.rcnf.point_pool import pooled_relu_linear
 
@@ -64,11 +64,11 @@ class RCPQNet(nn.Module):
         feats = []
         if self.shape_in is not None:
             pooled = pooled_relu_linear(rel / radius, self.shape_in.weight, self.shape_in.bias)
-            feats.append(_lin(self.shape_out, pooled))
+            feats.append(apply_linear(self.shape_out, pooled))
         if self.pos_in is not None:
             frame = F.linear(torch.cat([centre, radius.log()], dim=-1), self.pos_frame.weight).squeeze(2)
             pooled = pooled_relu_linear(xb, self.pos_in.weight, self.pos_in.bias, frame)
-            feats.append(_lin(self.pos_out, pooled))
+            feats.append(apply_linear(self.pos_out, pooled))
         h = self.gru(torch.cat(feats, dim=-1))  # (B, T_b, S * H), stream i in block i
         tokens = torch.cat(h.chunk(self.n_streams, dim=-1), dim=1) + self.memory_embed
         for block in self.encoder:
@@ -79,9 +79,9 @@ class RCPQNet(nn.Module):
         """Query tokens ``(B, T, H)``: ``Linear(s) + frame embedding``, FiLM-modulated by ``tau``."""
         q = self.query_embed.expand(s.shape[0], -1, -1)
         if self.state_proj is not None:
-            q = q + _lin(self.state_proj, s)
+            q = q + apply_linear(self.state_proj, s)
         if self.film is not None:
-            gamma, beta = _lin(self.film, tau / self.cfg.radius).unsqueeze(1).chunk(2, dim=-1)
+            gamma, beta = apply_linear(self.film, tau / self.cfg.radius).unsqueeze(1).chunk(2, dim=-1)
             q = q * (1 + gamma) + beta
         return q
 
@@ -89,8 +89,8 @@ class RCPQNet(nn.Module):
         self, xb: torch.Tensor, s: torch.Tensor, tau: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.cross(self.query(s, tau), self.memory(xb))
-        h = _lin(self.token_mix, h.transpose(1, 2)).transpose(1, 2)  # (B, T_t, H)
-        out = _lin(self.head, h).unflatten(-1, (self.cfg.num_points, 2, 2))
+        h = apply_linear(self.token_mix, h.transpose(1, 2)).transpose(1, 2)  # (B, T_t, H)
+        out = apply_linear(self.head, h).unflatten(-1, (self.cfg.num_points, 2, 2))
         log_gamma = self.cfg.scale_bound * torch.tanh(out[..., 0] / self.cfg.scale_bound)
         return log_gamma, out[..., 1]
 
