@@ -23,12 +23,18 @@ from rcnf_gym.data.rollout import make_task_env, run_expert_episode
 _WORKER_ENVS: dict[int, Any] = {}
 
 
+def close_worker_envs() -> None:
+    """Close the env this process keeps for collection (``workers=1`` keeps it in the caller's
+    process; a LIBERO scene holds ~2 GB until closed)."""
+    for old in _WORKER_ENVS.values():
+        old.close()
+    _WORKER_ENVS.clear()
+
+
 def _worker_env(task_index: int, env_kwargs: dict):
     """One env per worker process, rebuilt only when the task changes (scenes cost ~2 GB)."""
     if task_index not in _WORKER_ENVS:
-        for old in _WORKER_ENVS.values():
-            old.close()
-        _WORKER_ENVS.clear()
+        close_worker_envs()
         _WORKER_ENVS[task_index] = make_task_env(
             task_index, terminate_on_success=False, horizon=None, **env_kwargs
         )

@@ -190,7 +190,8 @@ def test_build_benchmark_will_not_mix_splits_in_one_file(tmp_path):
 
 
 def test_a_book_variant_job_collects(tmp_path):
-    from rcnf_gym.data.collect import _WORKER_ENVS, EpisodeJob, collect_one
+    from rcnf_gym.data.collect import EpisodeJob, collect_one
+    from rcnf_gym.data.worker import close_worker_envs
 
     try:
         summary = collect_one(EpisodeJob(10, 0, 100_000), str(tmp_path), {})
@@ -198,9 +199,7 @@ def test_a_book_variant_job_collects(tmp_path):
         (name, episode), *_ = iter_episodes(tmp_path / f"{summary['name']}.h5")
         assert episode["attrs"]["task_index"] == 10 and "left_compartment" in episode["attrs"]["task_name"]
     finally:
-        for old in _WORKER_ENVS.values():
-            old.close()
-        _WORKER_ENVS.clear()
+        close_worker_envs()
 
 
 @pytest.mark.parametrize(

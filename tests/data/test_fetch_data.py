@@ -3,8 +3,9 @@
 import numpy as np
 
 from rcnf_gym.data.benchmark import benchmark_jobs
-from rcnf_gym.data.collect import _WORKER_ENVS, collect, demo_jobs, parse_tasks
+from rcnf_gym.data.collect import collect, demo_jobs, parse_tasks
 from rcnf_gym.data.episodes import iter_episodes
+from rcnf_gym.data.worker import close_worker_envs
 from rcnf_gym.eval.episode_plot import plot_episode, render_frames
 
 
@@ -41,6 +42,4 @@ def test_fetch_demos_and_benchmark_collect_with_labels_and_replay(tmp_path):
         assert not np.array_equal(frames[0], frames[-1])  # the replay moves
         assert plot_episode("misplace", misplaced, tmp_path / "misplace.png").is_file()
     finally:
-        for old in _WORKER_ENVS.values():
-            old.close()
-        _WORKER_ENVS.clear()
+        close_worker_envs()

@@ -169,7 +169,8 @@ def test_run_live_rejects_bad_arguments(bad):
 def test_live_and_offline_agree_on_fetch(tmp_path):
     """The second robot family through the same live path: FetchAnomaly-v0 sub-envs, the Fetch
     expert, every anomaly; identical to the offline benchmark on the same jobs."""
-    from rcnf_gym.data.collect import _WORKER_ENVS, collect
+    from rcnf_gym.data.collect import collect
+    from rcnf_gym.data.worker import close_worker_envs
     from rcnf_gym.eval.live import make_live_env
 
     jobs = benchmark_jobs([13], episodes=1)  # gripper open, slippage, misplace, three normal
@@ -177,9 +178,7 @@ def test_live_and_offline_agree_on_fetch(tmp_path):
     try:
         collect(jobs, bench, workers=1, progress=False)
     finally:
-        for old in _WORKER_ENVS.values():
-            old.close()
-        _WORKER_ENVS.clear()
+        close_worker_envs()
     detector = StepDetector(window=4, key="robot_state")
     offline = list(score_benchmark(detector, bench, threshold=1.0))
     scored, records = run_live(
@@ -200,7 +199,8 @@ def test_live_and_offline_agree_on_fetch(tmp_path):
 def test_a_live_wrong_task_episode_is_the_offline_one(tmp_path):
     """A wrong-task job (another task's expert drives the book task) live, in a vector env, against
     ``build-benchmark --wrong-task``'s episode of the same job: the same frames, parting and labels."""
-    from rcnf_gym.data.collect import _WORKER_ENVS, collect
+    from rcnf_gym.data.collect import collect
+    from rcnf_gym.data.worker import close_worker_envs
     from rcnf_gym.data.wrong_task import WRONG_TASK, WRONG_TASK_BENCHMARK, wrong_task_jobs
 
     jobs = wrong_task_jobs(1)
@@ -210,9 +210,7 @@ def test_a_live_wrong_task_episode_is_the_offline_one(tmp_path):
     try:
         collect([front], bench, workers=1, progress=False)
     finally:
-        for old in _WORKER_ENVS.values():
-            old.close()
-        _WORKER_ENVS.clear()
+        close_worker_envs()
     detector = StepDetector()
     (offline,) = score_benchmark(detector, bench, threshold=1.0)
     returned = {}
