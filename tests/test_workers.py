@@ -54,6 +54,26 @@ def _alive(pid: int) -> bool:
     return stat.rpartition(")")[2].split()[0] not in ("Z", "X")
 
 
+def _wait_for_two_workers(parent: subprocess.Popen, folder: Path) -> list[int]:
+    """The process ids the two workers report in ``folder`` (each writes ``PID.pid`` when it starts)."""
+    deadline = time.monotonic() + 120
+    pids: list[int] = []
+    while len(pids) < 2:
+        assert time.monotonic() < deadline, "the two workers never started"
+        assert parent.poll() is None, f"the parent ended early (status {parent.returncode})"
+        time.sleep(0.1)
+        pids = [int(p.stem) for p in folder.glob("*.pid")]
+    return pids
+
+
+def _still_alive_after(pids: list[int], seconds: float) -> list[int]:
+    """Those of ``pids`` still running once ``seconds`` have passed (or as soon as none is)."""
+    deadline = time.monotonic() + seconds
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return [p for p in pids if _alive(p)]
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("kind", list(PARENTS))
 def test_workers_exit_when_their_parent_is_killed(tmp_path, kind):
@@ -62,19 +82,11 @@ def test_workers_exit_when_their_parent_is_killed(tmp_path, kind):
     parent = subprocess.Popen([sys.executable, "-c", code], env=env, cwd=ROOT, stdin=subprocess.DEVNULL)
     pids: list[int] = []
     try:
-        deadline = time.monotonic() + 120
-        while len(pids) < 2:
-            assert time.monotonic() < deadline, "the two workers never started"
-            assert parent.poll() is None, f"the parent ended early (status {parent.returncode})"
-            time.sleep(0.1)
-            pids = [int(p.stem) for p in tmp_path.glob("*.pid")]
+        pids = _wait_for_two_workers(parent, tmp_path)
         assert parent.pid not in pids and all(_alive(p) for p in pids)
         parent.send_signal(signal.SIGKILL)
         parent.wait(timeout=10)
-        deadline = time.monotonic() + 10
-        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not [p for p in pids if _alive(p)], "workers outlived their parent"
+        assert not _still_alive_after(pids, 10), "workers outlived their parent"
     finally:
         if parent.poll() is None:
             parent.kill()
@@ -119,21 +131,13 @@ def test_ctrl_c_stops_the_workers_at_once_and_quietly(tmp_path, kind, to):
     )  # fmt: skip
     pids: list[int] = []
     try:
-        deadline = time.monotonic() + 120
-        while len(pids) < 2:
-            assert time.monotonic() < deadline, "the two workers never started"
-            assert parent.poll() is None, f"the parent ended early (status {parent.returncode})"
-            time.sleep(0.1)
-            pids = [int(p.stem) for p in tmp_path.glob("*.pid")]
+        pids = _wait_for_two_workers(parent, tmp_path)
         start = time.monotonic()
         (os.killpg if to == "group" else os.kill)(parent.pid, signal.SIGINT)
         _, stderr = parent.communicate(timeout=30)
         assert parent.returncode == 130 and time.monotonic() - start < 15, (parent.returncode, stderr)
         assert "Traceback" not in stderr, stderr
-        deadline = time.monotonic() + 10
-        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not [p for p in pids if _alive(p)], "workers outlived the interrupt"
+        assert not _still_alive_after(pids, 10), "workers outlived the interrupt"
     finally:
         if parent.poll() is None:
             parent.kill()
