@@ -25,6 +25,7 @@ from rcnf_gym.envs.libero_scene import (
     load_init_states,
     make_raw_env,
     prepare_environment,
+    render_offscreen,
     seeded_global_numpy,
 )
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, SegmentationPointSource, split_points
@@ -245,8 +246,8 @@ class LiberoEnv(RobotPointEnv):
     # ------------------------------------------------------------------ helpers
     def render_camera(self) -> np.ndarray:
         """The upright ``(H, W, 3)`` uint8 image of the points' camera."""
-        frame = self.sim.render(
-            camera_name=self.camera_name, height=self.camera_height, width=self.camera_width
+        frame = render_offscreen(
+            self.sim, camera_name=self.camera_name, height=self.camera_height, width=self.camera_width
         )
         return np.ascontiguousarray(frame[::-1])
 

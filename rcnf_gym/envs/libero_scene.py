@@ -26,6 +26,18 @@ def prepare_environment() -> None:
     logging.getLogger("robosuite_logs").setLevel(logging.ERROR)
 
 
+def render_offscreen(sim, **kwargs) -> np.ndarray:
+    """``sim.render(**kwargs)`` in the scene's own GL context.
+
+    robosuite renders into whatever GL context is current, and another renderer in this process (a
+    Fetch env, a ``mujoco.Renderer``) may have made its own current, or freed it, since.
+    """
+    context = sim._render_context_offscreen
+    if context is not None:
+        context.gl_ctx.make_current()
+    return sim.render(**kwargs)
+
+
 def libero_paths(spec: TaskSpec) -> tuple[Path, Path]:
     """The bddl file and the init-states file of a task, from the installed package."""
     prepare_environment()

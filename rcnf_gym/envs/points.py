@@ -24,6 +24,7 @@ from rcnf_gym.envs.camera import (
     project_to_pixels,
     raw_model_data,
 )
+from rcnf_gym.envs.libero_scene import render_offscreen
 
 GRID = np.linspace(-0.8, 0.8, 5)  # 5 samples per axis, kept inside the geom's bounding box
 MJOBJ_GEOM = 5  # mujoco.mjtObj.mjOBJ_GEOM
@@ -147,8 +148,8 @@ class SegmentationPointSource:
 
     def render_segmentation(self, sim) -> np.ndarray:
         """Upright ``(H, W)`` map of object index per pixel (-1: none of the objects of interest)."""
-        seg = sim.render(
-            camera_name=self.camera_name, height=self.height, width=self.width, segmentation=True
+        seg = render_offscreen(
+            sim, camera_name=self.camera_name, height=self.height, width=self.width, segmentation=True
         )
         seg = seg[::-1]
         ids = np.where(seg[..., 0] == MJOBJ_GEOM, seg[..., 1], -1)

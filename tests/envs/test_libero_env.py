@@ -207,3 +207,16 @@ def test_close_is_safe_twice():
     env.close()
     with pytest.raises(RuntimeError, match="closed"):
         env.reset(seed=0)
+
+
+def test_renders_its_own_picture_after_another_renderer_in_the_process(book_env):
+    import mujoco
+
+    book_env.reset(seed=0)
+    expected = book_env.render()
+    # another GL context made current, then freed, leaves none current: robosuite alone would
+    # render into nothing
+    other = mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>"), 16, 16)
+    other.render()
+    other.close()
+    np.testing.assert_array_equal(book_env.render(), expected)

@@ -47,6 +47,18 @@ def test_projected_object_centroid_falls_inside_its_segmentation_mask(book_seg_e
         assert (labels == k).sum() > 20
 
 
+def test_segmentation_renders_in_its_own_gl_context_after_another_renderer(book_seg_env):
+    import mujoco
+
+    env = book_seg_env
+    env.reset(seed=0, options={"init_state_id": 0})
+    expected = env.point_source.render_segmentation(env.sim)
+    other = mujoco.Renderer(mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>"), 16, 16)
+    other.render()
+    other.close()  # no GL context is current now
+    np.testing.assert_array_equal(env.point_source.render_segmentation(env.sim), expected)
+
+
 def test_both_point_sources_agree_on_mean_position_per_object(book_seg_env):
     env = book_seg_env
     for init_state_id in (0, 7):
