@@ -32,7 +32,7 @@ INTERRUPTED = 130
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``rcnf-gym`` parser: the subcommands in pipeline order, then the tools."""
-    from rcnf_gym.cli import data, demo, evaluate, experiments, train
+    from rcnf_gym.cli import data, demo, diagnose, evaluate, experiments, train
 
     parser = Parser(prog=PROG, description=OVERVIEW, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_reference_parser(sub)
     train.add_combine_parser(sub)
     evaluate.add_evaluate_parser(sub)
+    diagnose.add_diagnose_parser(sub)
     demo.add_demo_parser(sub)
     experiments.add_run_parser(sub)
     data.add_stats_parser(sub)

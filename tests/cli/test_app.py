@@ -110,6 +110,7 @@ def test_the_help_lists_the_pipeline_in_order_on_one_screen():
         "reference",
         "combine",
         "evaluate",
+        "diagnose",
         "demo",
     ]
     assert commands[: len(pipeline)] == pipeline
