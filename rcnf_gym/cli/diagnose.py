@@ -39,7 +39,8 @@ def run_diagnose(args: argparse.Namespace) -> int:
     from rcnf_gym.monitoring import detector_window
 
     smoothing = args.smoothing is not None
-    refuse_unless(not smoothing, set_flags(args, DIAGNOSIS_ONLY), "without --smoothing (to the diagnosis)")
+    refuse_unless(not smoothing, set_flags(args, DIAGNOSIS_ONLY), "to the diagnosis (without --smoothing)")
+    refuse_unless(args.data is not None, set_flags(args, ["stride"]), "with --data")
     benchmark = args.benchmark or (DEFAULT_VAL_BENCHMARK if smoothing else DEFAULT_BENCHMARK)
     check_detectors([args.detector])  # there, readable, calibrated
     for path, what in (

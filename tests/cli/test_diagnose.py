@@ -98,7 +98,12 @@ def test_a_test_split_benchmark_is_read_for_one_chosen_row(evaluated, bench, tmp
             r"none: no such file; expected the output folder of `rcnf-gym evaluate",
         ),
         ("no benchmark", MissingFileError, r"missing.h5: no such file; expected a benchmark file"),
-        ("--data with --smoothing", ConflictingOptionsError, r"--data applies without --smoothing"),
+        (
+            "--data with --smoothing",
+            ConflictingOptionsError,
+            r"--data applies to the diagnosis \(without --smoothing\) only",
+        ),
+        ("--stride without --data", ConflictingOptionsError, r"--stride applies with --data only"),
         ("bad setting", BadValueError, r"--smoothing: got 'max:0', expected K, max:K or mean:K"),
     ],
 )
@@ -114,6 +119,7 @@ def test_user_errors_are_one_line(bench, demos, tmp_path, capsys, case, error, m
         "--data with --smoothing": _diagnose(
             detector, tmp_path / "none", other, "--smoothing", "3", "--data", str(demos)
         ),
+        "--stride without --data": _diagnose(detector, eval_dir, bench, "--stride", "4"),
         "bad setting": _diagnose(detector, eval_dir, other, "--smoothing", "max:0"),
     }[case]
     capsys.readouterr()
