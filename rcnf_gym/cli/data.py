@@ -169,16 +169,20 @@ def run_build_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_benchmark_choice_arguments(p: argparse.ArgumentParser | Any, defaults: bool = True) -> None:
+def add_benchmark_choice_arguments(
+    p: argparse.ArgumentParser | Any, defaults: bool = True, tasks: bool = True
+) -> None:
     """``--tasks --episodes --split --suite --anomalies --wrong-task``: which benchmark episodes
     (``build-benchmark``'s, and ``evaluate --live``'s, where ``defaults=False`` leaves them ``None``
-    so that flags given without ``--live`` can be refused)."""
-    p.add_argument(
-        "--tasks",
-        type=nonempty,
-        default="all" if defaults else None,
-        help="'all' (default), 'fetch', or indices/names, comma-separated",
-    )
+    so that flags given without ``--live`` can be refused; ``tasks=False``: no ``--tasks``, for a
+    command that has its own)."""
+    if tasks:
+        p.add_argument(
+            "--tasks",
+            type=nonempty,
+            default="all" if defaults else None,
+            help="'all' (default), 'fetch', or indices/names, comma-separated",
+        )
     p.add_argument(
         "--episodes",
         type=positive_int,

@@ -1,6 +1,6 @@
 """``rcnf-gym evaluate``: every detector on the same benchmark episodes, side by side; offline from
-a benchmark file (``--benchmark``) or, with ``--live``, on rollouts run now. The flags of the other
-mode are refused, not ignored.
+a benchmark file (``--benchmark``; ``--tasks``: only those tasks' episodes) or, with ``--live``, on
+rollouts run now. The flags of the other mode are refused, not ignored.
 
 >>> from rcnf_gym.cli import build_parser
 >>> args = build_parser().parse_args(["evaluate", "--detectors", "runs/rcnf", "runs/knn"])
@@ -17,6 +17,7 @@ from typing import Any
 from rcnf_gym.cli.common import (
     add_progress,
     add_workers,
+    nonempty,
     output_dir,
     positive_int,
     refuse_unless,
@@ -27,7 +28,6 @@ from rcnf_gym.constants import HORIZON, NUM_POINTS
 
 LIVE_ONLY = (
     "num_envs",
-    "tasks",
     "episodes",
     "split",
     "suite",
@@ -87,6 +87,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
             # the module (``rcnf_gym.eval.evaluate`` as an attribute is the function it exports)
             evaluate_module = importlib.import_module("rcnf_gym.eval.evaluate")
             kwargs = {"progress": False} if args.no_progress else {}
+            if args.tasks is not None:
+                kwargs["tasks"] = _offline_tasks(args.tasks)
             evaluate_module.evaluate(
                 args.benchmark or DEFAULT_BENCHMARK,
                 args.detectors,
@@ -105,6 +107,22 @@ def _tasks(spec: str) -> list[int]:
     from rcnf_gym.cli.common import tasks_of
 
     return tasks_of(spec)
+
+
+def _offline_tasks(spec: str) -> list[int | str]:
+    """An offline ``--tasks`` value: each comma-separated part as :func:`tasks_of` reads it (task
+    indices), or, where no task of rcnf-gym has that name, the name itself: the benchmark file's
+    episodes decide (a user's own task), and ``evaluate`` names what the file has if none does."""
+    from rcnf_gym.cli.common import tasks_of
+
+    out: list[int | str] = []
+    for part in (p.strip() for p in spec.split(",")):
+        if part:
+            try:
+                out += tasks_of(part)
+            except ValueError:
+                out.append(part)
+    return out
 
 
 def _live_jobs(args: argparse.Namespace) -> list | None:
@@ -136,6 +154,13 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
         "--include-unverified",
         action="store_true",
         help="also count anomalous episodes whose anomaly's outcome check failed (left out by default)",
+    )
+    p.add_argument(
+        "--tasks",
+        type=nonempty,
+        default=None,
+        help="only these tasks' episodes, normal and anomalous: 'all', 'fetch', or indices/names, "
+        "comma-separated (default: every episode of --benchmark; with --live: all)",
     )
     add_progress(p)
     dist = p.add_argument_group(
@@ -170,7 +195,7 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="sub-envs per task (AsyncVectorEnv, spawned) (default: 2)",
     )
-    add_benchmark_choice_arguments(live, defaults=False)
+    add_benchmark_choice_arguments(live, defaults=False, tasks=False)
     live.add_argument(
         "--max-steps",
         type=positive_int,

@@ -91,6 +91,59 @@ def check_benchmark(path: str | Path) -> dict[str, dict]:
     return index
 
 
+def benchmark_tasks(
+    index: Mapping[str, Mapping], tasks: Sequence[str | int], path: str | Path = ""
+) -> list[str]:
+    """The task names (as the benchmark's episodes record them) of ``tasks``: names in the file,
+    task indices (:func:`~rcnf_gym.envs.tasks.task_by_index`), or what
+    :func:`~rcnf_gym.envs.tasks.resolve_task` knows (a LIBERO name, a prompt).
+    ``index``: the file's :func:`~rcnf_gym.data.episodes.episode_index`. A task that no episode of
+    the file has, or no task knows, is refused with the tasks the file has.
+
+    >>> index = {"ep0": {"task_name": "A"}, "ep1": {"task_name": "B"}}
+    >>> benchmark_tasks(index, ["B"])
+    ['B']
+    >>> benchmark_tasks(index, ["C"], "bench.h5")
+    Traceback (most recent call last):
+    ...
+    rcnf_gym.errors.UnknownNameError: --tasks: unknown name 'C'; expected one of: A, B (the tasks of bench.h5's episodes)
+    """
+    from rcnf_gym.envs.tasks import find_task, resolve_task, task_by_index
+    from rcnf_gym.errors import BadValueError, UnknownNameError
+
+    has = list(dict.fromkeys(str(a.get("task_name", "")) for a in index.values()))
+    where = f"{Path(path).name}'s episodes" if str(path) else "the file's episodes"
+    known = [*has[:-1], f"{has[-1]} (the tasks of {where})"] if has else ["(none: the file has no episodes)"]
+
+    def label(name: str) -> str:
+        spec = find_task(name)
+        return name if spec is None else f"{spec.index} ({name})"
+
+    if isinstance(tasks, str | int):
+        tasks = [tasks]
+    names = []
+    for task in tasks:
+        if isinstance(task, str) and task in has:
+            names.append(task)
+            continue
+        try:
+            is_index = isinstance(task, int) and not isinstance(task, bool)
+            spec = task_by_index(task) if is_index else resolve_task(task)
+        except ValueError:
+            raise UnknownNameError("--tasks", task, known) from None
+        if spec.name not in has:
+            raise BadValueError(
+                "--tasks",
+                task,
+                f"a task with episodes in {path or 'the benchmark'}; task {spec.index} ({spec.name}) has "
+                f"none there, only {', '.join(map(label, has)) or 'no task'}",
+            )
+        names.append(spec.name)
+    if not names:
+        raise BadValueError("--tasks", list(tasks), "at least one task")
+    return list(dict.fromkeys(names))
+
+
 def check_detectors(paths: Sequence[str | Path], calibrated: bool = True) -> list[str]:
     """Check before any scoring that each detector exists, is a readable checkpoint and (with
     ``calibrated``) has thresholds, and that their names are distinct; returns the names."""
@@ -122,6 +175,7 @@ def write_evaluation(
     ablations: Sequence[str] = (),
     split: str = "test",
     benchmark: str | None = None,
+    tasks: Sequence[str] | None = None,
 ) -> dict:
     """Metrics, tables, JSON and plots of scored episodes, per detector; the offline and the live
     evaluation both end here, so their output files have one layout.
@@ -129,6 +183,8 @@ def write_evaluation(
     ``warmups``: the frames before each detector's window is full (T - 1), left out of alarms.
     ``split``: the split the episodes are from; the tables' title names any but ``test``.
     ``benchmark``: its name in the title (default: LIBERO-Anomaly-10, or FetchAnomaly for Fetch).
+    ``tasks``: the tasks scored, where they are only some of the benchmark's (``evaluate(tasks=...)``):
+    named in the title and under ``"scored_tasks"`` in ``results.json`` (beside the detectors).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -156,8 +212,27 @@ def write_evaluation(
 
         ids = SPLITS.get(split)
         benchmark += f", {split} split (init states {ids[0]}-{ids[-1]})" if ids else f", {split} splits"
+    if tasks is not None:
+        benchmark += ", tasks " + ", ".join(_task_label(t) for t in tasks) + " only"
     write_report(results, out, ablations=ablations if len(ablations) > 1 else (), benchmark=benchmark)
+    if tasks is not None:
+        import json
+
+        path = out / "results.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), SCORED_TASKS: list(tasks)}, indent=2))
     return results
+
+
+SCORED_TASKS = "scored_tasks"
+"""The key of ``results.json`` that lists the tasks scored, when an evaluation scored only some of
+the benchmark's (every other key is a detector's name)."""
+
+
+def _task_label(task: str) -> str:
+    from rcnf_gym.envs.tasks import find_task
+
+    spec = find_task(task)
+    return str(task) if spec is None else str(spec.index)
 
 
 def cached_scores(run: str | Path, benchmark: str | Path, out_dir: str | Path = "runs/eval") -> dict:
@@ -185,6 +260,7 @@ def evaluate(
     backend: Backend | None = None,
     chunk_size: int | None = None,
     unverified: bool = False,
+    tasks: Sequence[str | int] | None = None,
 ) -> dict:
     """Score the benchmark with each detector; write tables, JSON and plots to ``out_dir``.
 
@@ -194,45 +270,57 @@ def evaluate(
     default: this process) scores the episodes on its workers, ``chunk_size`` episodes a unit (default
     about four units per worker); the scores, and so every output file, are the same as here.
     Episodes whose anomaly's outcome check failed (kept by ``build-benchmark --keep-unverified``)
-    are scored but left out of the tables unless ``unverified`` is set.
+    are scored but left out of the tables unless ``unverified`` is set. ``tasks`` (names, indices or
+    prompts; :func:`benchmark_tasks`): score only these tasks' episodes, normal and anomalous (for
+    detectors that know only some tasks); the cache keeps what it had and adds what is scored, so
+    a later run on other tasks scores only their episodes.
     """
     from tqdm import tqdm
 
-    from rcnf_gym.data.episodes import episode_index
     from rcnf_gym.detectors import load
     from rcnf_gym.errors import check_output
     from rcnf_gym.eval.offline import distributed_scores
 
     names = check_detectors(detectors)  # before any work: each is there, calibrated, named once
-    check_benchmark(benchmark)
+    index = check_benchmark(benchmark)
+    chosen = None if tasks is None else benchmark_tasks(index, tasks, benchmark)
+    wanted = [n for n, a in index.items() if chosen is None or a.get("task_name") in chosen]
+    if chosen is not None and not any(index[n].get("anomaly_type") for n in wanted):
+        from rcnf_gym.errors import BadValueError
+
+        raise BadValueError(
+            "--tasks",
+            list(tasks),
+            f"tasks with anomalous episodes in {benchmark}; {chosen} have normal ones only",
+        )
     check_output(out_dir, directory=True)
     cache_dir = Path(out_dir) / "scores" if cache == "default" else (None if cache is None else Path(cache))
     scored, warmups, ablations = {}, {}, []
     for path, name in zip(detectors, names, strict=True):  # one detector in memory at a time
         detector = load(checkpoint_path(path))
         fingerprint = scoring_fingerprint(detector, benchmark)
-        cached = load_entry(cache_dir, name, fingerprint)
-        fresh = cached is None
-        if fresh:  # what the cache holds of it under other names (a base's, members')
-            cached = known_scores(detector, benchmark, cache_dir, fingerprint)
-        todo = None if not fresh else [n for n in episode_index(benchmark) if n not in cached]
+        own = load_entry(cache_dir, name, fingerprint) or {}  # may cover only some tasks' episodes
+        cached = dict(own)
+        if any(n not in cached for n in wanted):  # what the cache holds of it elsewhere (a base's, members')
+            cached = {**known_scores(detector, benchmark, cache_dir, fingerprint), **cached}
+        todo = [n for n in wanted if n not in cached]
         if todo and backend is not None and not backend.in_process:
             with tqdm(desc=f"score {name} ({backend})", unit="ep", disable=not progress) as bar:
                 cached.update(
                     distributed_scores(detector, benchmark, backend, chunk_size, bar.update, names=todo)
                 )
-        left = [n for n in todo or () if n not in cached]  # scored here, the rest taken as cached
+        left = [n for n in todo if n not in cached]  # scored here, the rest taken as cached
         scored[name] = list(
             tqdm(
-                score_benchmark(detector, benchmark, cached=cached),
+                score_benchmark(detector, benchmark, cached=cached, names=wanted),
                 desc=f"{'score' if todo else 'cached'} {name}",
                 unit="ep",
-                total=len(cached) + len(left),
+                total=len(wanted),
                 disable=not progress or not left,
             )
         )
-        if fresh and cache_dir is not None:
-            save_entry(cache_dir, name, fingerprint, {e.name: e.scores for e in scored[name]})
+        if cache_dir is not None and any(e.name not in own for e in scored[name]):
+            save_entry(cache_dir, name, fingerprint, {**own, **{e.name: e.scores for e in scored[name]}})
             save_member_entries(cache_dir, detector, benchmark, scored[name])
         if not unverified:
             scored[name] = [e for e in scored[name] if e.verified is not False]
@@ -249,4 +337,5 @@ def evaluate(
         ablations,
         split=benchmark_split(benchmark),
         benchmark=None if kind == LIBERO_ANOMALY_10 else kind,
+        tasks=chosen,
     )

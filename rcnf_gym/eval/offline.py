@@ -8,7 +8,7 @@ the same windows and give the same scores, thresholds and verdicts.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -64,12 +64,13 @@ def score_benchmark(
     path: str | Path,
     threshold: float | dict | None = None,
     cached: Mapping[str, np.ndarray] | None = None,
+    names: Collection[str] | None = None,
 ) -> Iterator[EpisodeScores]:
-    """Every episode of a benchmark file, scored frame by frame (``cached``: scores by episode name,
-    from an earlier run of the same detector weights on the same file, the episodes not in it scored
-    here; thresholds are always fresh)."""
+    """Every episode of a benchmark file (``names``: only these), scored frame by frame (``cached``:
+    scores by episode name, from an earlier run of the same detector weights on the same file, the
+    episodes not in it scored here; thresholds are always fresh)."""
     window = detector_window(detector)
-    for name, episode in iter_episodes(path):
+    for name, episode in _episodes(path, names):
         attrs = episode["attrs"]
         length = len(episode["actions"])
         labels = episode.get("anomaly_label", np.zeros(length, np.int8)).astype(np.int64)
@@ -86,6 +87,16 @@ def score_benchmark(
             params=dict(attrs.get("anomaly_params") or {}),
             verified=(attrs.get("anomaly_outcome") or {}).get("verified"),
         )
+
+
+def _episodes(path: str | Path, names: Collection[str] | None) -> Iterator[tuple[str, dict]]:
+    if names is None:
+        yield from iter_episodes(path)
+        return
+    wanted = set(names)
+    with open_episode_file(path) as f:
+        for name in sorted(n for n in f["episodes"] if n in wanted):
+            yield name, read_episode(f["episodes"][name])
 
 
 def score_chunk(shared: Mapping, item: tuple[str, list[str]]) -> list[np.ndarray]:

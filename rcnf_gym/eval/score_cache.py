@@ -137,5 +137,6 @@ def save_member_entries(
         by_member.setdefault(id(member), (member, {}))[1][episode.name] = episode.scores
     for member, scores in by_member.values():
         fingerprint = scoring_fingerprint(member, benchmark)
-        if load_entry(cache, "member", fingerprint) is None:
-            save_entry(cache, "member", fingerprint, scores)
+        kept = load_entry(cache, "member", fingerprint) or {}  # an evaluation of some tasks: some episodes
+        if any(name not in kept for name in scores):
+            save_entry(cache, "member", fingerprint, {**kept, **scores})

@@ -121,7 +121,7 @@ def test_a_truncated_score_cache_is_one_clear_line(bench, tmp_path, capsys):
         (["--live", "--benchmark", "b.h5"], "--benchmark applies without --live"),
         (["--live", "--chunk-size", "4"], "--chunk-size applies without --live"),
         (["--num-envs", "3"], "--num-envs applies with --live only"),
-        (["--tasks", "5", "--max-steps", "100"], "--tasks, --max-steps apply with --live only"),
+        (["--episodes", "5", "--max-steps", "100"], "--episodes, --max-steps apply with --live only"),
         (["--wrong-task"], "--wrong-task applies with --live only"),
         (["--ray-address", "auto"], "--ray-address applies with --backend ray only"),
     ],
@@ -149,3 +149,26 @@ def test_live_evaluation_checks_its_detectors_before_any_rollout(tmp_path, capsy
     argv = ["evaluate", "--live", "--detectors", str(tmp_path / "maha"), str(tmp_path / "other" / "maha")]
     assert run([*argv, "--out", str(tmp_path / "e")]) == 2
     assert "would both be named 'maha'" in capsys.readouterr().err
+
+
+def test_tasks_offline_scores_only_those_tasks_episodes(tmp_path, capsys):
+    import json
+
+    from rcnf_gym.envs.tasks import task_by_index
+
+    kitchen, book = task_by_index(2).name, task_by_index(5).name
+    bench = write_benchmark(tmp_path / "bench.h5", tasks=(kitchen, book))
+    fit_mahalanobis(tmp_path / "maha", tasks=(book,))  # knows the book task only
+    argv = _evaluate(bench, tmp_path / "maha", out=tmp_path / "e")
+    assert main([*argv, "--tasks", "5"]) == 0
+    assert "tasks 5 only**" in capsys.readouterr().out
+    results = json.loads((tmp_path / "e" / "results.json").read_text())
+    assert results["scored_tasks"] == [book] and list(results["maha"]["slippage"]["per_task"]) == [book]
+    assert results["maha"]["slippage"]["episodes"] == 2  # of the book task's 4; the kitchen's 4 left out
+    for tasks, message in [
+        ("3", f"--tasks: got 3, expected a task with episodes in {bench}; task 3 (KITCHEN_SCENE4"),
+        ("5,my_task", "--tasks: unknown name 'my_task'; expected one of: KITCHEN_SCENE3"),
+    ]:
+        assert run([*argv, "--tasks", tasks]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and message in err and "STUDY_SCENE1" in err, err

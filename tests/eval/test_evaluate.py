@@ -208,3 +208,108 @@ def test_unverified_episodes_are_left_out_unless_asked_for(tmp_path):
     row = verified["maha"]["slippage"]
     assert 0.0 <= row["onset_auc"] <= 1.0 and 0.0 <= row["detected_within_20"] <= 1.0
     assert "onset AUC" in (tmp_path / "eval" / "results.md").read_text()
+
+
+BOOK, KITCHEN = 5, 2  # two LIBERO-10 tasks, by index
+
+
+def _two_task_benchmark(path):
+    from rcnf_gym.envs.tasks import task_by_index
+
+    episodes = []
+    for index in (KITCHEN, BOOK):
+        task = task_by_index(index).name
+        for k in range(4):
+            ep = fake_episode(30, task=task, seed=index * 10 + k, init_state_id=40 + k)
+            if k % 2:
+                ep["points"][15:] += 0.8
+                ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
+                ep["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
+            episodes.append((f"t{index}_ep{k}", ep))
+    write_episode_file(path, episodes, {"benchmark": "LIBERO-Anomaly-10"})
+    return path
+
+
+def _detector_of(out, indices):
+    from rcnf_gym.envs.tasks import task_by_index
+
+    tasks = [task_by_index(i).name for i in indices]
+    windows = ArrayWindowDataset.from_episodes(
+        [
+            {"points": e["points"], "robot_state": e["robot_state"], "task": task}
+            for task in tasks
+            for e in (fake_episode(30, seed=50 + k) for k in range(3))
+        ],
+        window=12,
+    )
+    det = MahalanobisDetector().fit(windows)
+    det.thresholds = dict.fromkeys(tasks, 1e9)
+    return det.save(out / "model.pt")
+
+
+def _counting(monkeypatch):
+    scored = []
+    score_episode = offline.score_episode
+
+    def counting(detector, episode, window, *args, **kwargs):
+        scored.append(episode["attrs"]["task_name"])
+        return score_episode(detector, episode, window, *args, **kwargs)
+
+    monkeypatch.setattr(offline, "score_episode", counting)
+    return scored
+
+
+def test_tasks_restricts_the_scored_episodes_and_the_cache_grows_with_them(tmp_path, monkeypatch):
+    import json
+
+    from rcnf_gym.envs.tasks import task_by_index
+
+    book, kitchen = task_by_index(BOOK).name, task_by_index(KITCHEN).name
+    bench = _two_task_benchmark(tmp_path / "bench.h5")
+    ckpt = _detector_of(tmp_path / "maha", [KITCHEN, BOOK])
+    names = _counting(monkeypatch)
+    only_book = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, tasks=[BOOK])
+    assert names == [book] * 4
+    assert set(only_book["maha"]["slippage"]["per_task"]) == {book}
+    assert only_book["maha"]["slippage"]["episodes"] == 2
+    saved = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert saved["scored_tasks"] == [book] and "maha" in saved
+    assert f"tasks {BOOK} only**" in (tmp_path / "eval" / "results.md").read_text()
+    assert len(cached_scores(ckpt.parent, bench, tmp_path / "eval")) == 4
+
+    names.clear()  # every task now: only the other task's episodes are scored, the cache has all
+    both = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False)
+    assert names == [kitchen] * 4
+    assert set(both["maha"]["slippage"]["per_task"]) == {book, kitchen}
+    assert "scored_tasks" not in json.loads((tmp_path / "eval" / "results.json").read_text())
+    cached = cached_scores(ckpt.parent, bench, tmp_path / "eval")
+    direct = {e.name: e.scores for e in score_benchmark(load(ckpt), bench)}
+    assert sorted(cached) == sorted(direct)
+    assert all(np.allclose(cached[n], direct[n]) for n in direct)
+
+    names.clear()  # the other task by its name: all cached
+    only_kitchen = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, tasks=[kitchen])
+    assert names == [] and set(only_kitchen["maha"]["slippage"]["per_task"]) == {kitchen}
+
+
+def test_a_detector_of_some_tasks_is_evaluated_on_them_and_bad_tasks_are_named(tmp_path, monkeypatch):
+    from rcnf_gym.envs.tasks import task_by_index
+    from rcnf_gym.errors import BadValueError, UnknownNameError
+
+    book = task_by_index(BOOK).name
+    bench = _two_task_benchmark(tmp_path / "bench.h5")
+    ckpt = _detector_of(tmp_path / "maha", [BOOK])  # knows the book task only (a per-task run in training)
+    names = _counting(monkeypatch)
+    with pytest.raises(
+        BadValueError,
+        match=r"--tasks: got 3, expected a task with episodes in .*bench.h5; "
+        r"task 3 \(KITCHEN_SCENE4\w+\) has none there, only 2 \(KITCHEN_SCENE\w+\), 5 \(STUDY",
+    ):
+        evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, tasks=[3])
+    with pytest.raises(
+        UnknownNameError, match="--tasks: unknown name 'no_such_task'; expected one of: KITCHEN"
+    ):
+        evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, tasks=[BOOK, "no_such_task"])
+    assert names == [] and not (tmp_path / "eval").exists()  # refused before any work
+    results = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, tasks=[book])
+    assert names == [book] * 4 and set(results["maha"]["slippage"]["per_task"]) == {book}

@@ -28,35 +28,41 @@ def write_demos(path, num_points=64, length=30, tasks=("TASK_A",), splits=DEMO_S
     return Path(path)
 
 
-def write_benchmark(path, anomalous=True, n=4, attrs=None):
-    """A benchmark file of ``n`` episodes, every other one anomalous from frame 15 on (none with
-    ``anomalous=False``)."""
+def write_benchmark(path, anomalous=True, n=4, attrs=None, tasks=("TASK_A",)):
+    """A benchmark file of ``n`` episodes of each of ``tasks``, every other one anomalous from frame
+    15 on (none with ``anomalous=False``)."""
     from rcnf_gym.data.episodes import write_episode_file
 
     episodes = []
-    for k in range(n):
-        ep = fake_episode(30, seed=100 + k, split="test", init_state_id=40 + k)
-        if anomalous and k % 2:
-            ep["points"][15:] += 0.8
-            ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
-            ep["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
-        episodes.append((f"ep{k}", ep))
+    for i, task in enumerate(tasks):
+        for k in range(n):
+            ep = fake_episode(30, task=task, seed=100 + 10 * i + k, split="test", init_state_id=40 + k)
+            if anomalous and k % 2:
+                ep["points"][15:] += 0.8
+                ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
+                ep["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
+            episodes.append((f"ep{k}" if i == 0 else f"t{i}_ep{k}", ep))
     file_attrs = {"benchmark": "LIBERO-Anomaly-10", "num_points": 64, "point_source": "geometry"}
     write_episode_file(path, episodes, file_attrs | dict(attrs or {}))
     return Path(path)
 
 
-def fit_mahalanobis(out, calibrated=True, seed=10):
-    """A Mahalanobis detector of ``TASK_A`` saved to ``out`` (a run folder or a .pt file)."""
+def fit_mahalanobis(out, calibrated=True, seed=10, tasks=("TASK_A",)):
+    """A Mahalanobis detector of ``tasks`` saved to ``out`` (a run folder or a .pt file)."""
     from rcnf_gym.data.windows import ArrayWindowDataset
     from rcnf_gym.detectors.baselines import MahalanobisDetector
 
     train = [fake_episode(30, seed=seed + k) for k in range(4)]
     windows = ArrayWindowDataset.from_episodes(
-        [{"points": e["points"], "robot_state": e["robot_state"], "task": "TASK_A"} for e in train], window=12
+        [
+            {"points": e["points"], "robot_state": e["robot_state"], "task": task}
+            for task in tasks
+            for e in train
+        ],
+        window=12,
     )
     det = MahalanobisDetector().fit(windows)
     if calibrated:
-        det.thresholds = {"TASK_A": 1e9}
+        det.thresholds = dict.fromkeys(tasks, 1e9)
     out = Path(out)
     return det.save(out if out.suffix == ".pt" else out / "model.pt")
