@@ -33,7 +33,8 @@ window is never compared with itself.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections import Counter
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -217,6 +218,24 @@ class StateReferencedDetector(Detector):
             else np.array([f"{prefix}/{e}" for e in episodes], dtype=object),
         }
 
+    def calibration_windows(self, s1: WindowDataset, s2: WindowDataset, batch_size: int = 256) -> list[dict]:
+        """The base detector's scores (and the state features, tasks, episodes) of the calibration
+        splits' windows: what :meth:`calibrate_on` needs. The base runs here, once; every setting of
+        ``k`` and ``reach`` calibrated on them (:func:`calibrated_settings`) reuses them."""
+        parts = [self._windows(s, batch_size, name) for s, name in ((s1, "s1"), (s2, "s2"))]
+        for part, split in zip(parts, (s1, s2), strict=True):
+            part["n"] = len(split)
+        return parts
+
+    def calibrate_on(
+        self, parts: list[dict], alpha: float = 0.05, level: str = "episode", pooled: bool | None = None
+    ) -> dict[str, float]:
+        """:meth:`calibrate` from :meth:`calibration_windows` (of a detector with the same base)."""
+        pooled = calibration_mode(level, pooled)
+        self._calibrate_on(parts, alpha, level, pooled)
+        self.calibration.update(n_s1=parts[0]["n"], n_s2=parts[1]["n"])
+        return dict(self.thresholds)
+
     def calibrate(
         self,
         s1: WindowDataset,
@@ -233,11 +252,8 @@ class StateReferencedDetector(Detector):
         calib2's referenced scores give the deviations. ``alpha`` and ``level`` as in
         :meth:`Detector.calibrate`.
         """
-        pooled = calibration_mode(level, pooled)
-        parts = [self._windows(s, batch_size, name) for s, name in ((s1, "s1"), (s2, "s2"))]
-        self._calibrate_on(parts, alpha, level, pooled)
-        self.calibration.update(n_s1=len(s1), n_s2=len(s2))
-        return dict(self.thresholds)
+        calibration_mode(level, pooled)  # a bad combination refused before the base scores
+        return self.calibrate_on(self.calibration_windows(s1, s2, batch_size), alpha, level, pooled)
 
     def _calibrate_on(self, parts: list[dict[str, Any]], alpha: float, level: str, pooled: bool) -> None:
         """:meth:`calibrate` on the splits' scores and features (:meth:`_windows`)."""
@@ -334,3 +350,91 @@ class StateReferencedDetector(Detector):
         }
         det._restore_common(ckpt)
         return det
+
+
+def calibrated_settings(
+    base: Detector,
+    s1: WindowDataset,
+    s2: WindowDataset,
+    settings: Iterable[tuple[int, float | None]],
+    alpha: float = 0.05,
+    batch_size: int = 256,
+    level: str = "episode",
+    pooled: bool | None = None,
+) -> Iterator[StateReferencedDetector]:
+    """One calibrated :class:`StateReferencedDetector` of ``base`` per ``(k, reach)`` of
+    ``settings``, in order; the base scores the calibration windows once, not once a setting.
+
+    >>> from rcnf_gym.data.windows import ArrayWindowDataset
+    >>> from rcnf_gym.detectors.baselines import KNNDetector
+    >>> rng = np.random.default_rng(0)
+    >>> def windows(n):
+    ...     return ArrayWindowDataset(rng.normal(size=(n, 4, 3, 2)), rng.normal(size=(n, 4, 16)),
+    ...                               ["a"] * n, episode=np.arange(n) // 5)
+    >>> base = KNNDetector(k=3).fit(windows(40))
+    >>> [(d.k, d.reach) for d in calibrated_settings(base, windows(30), windows(30), [(1, None), (5, 0.9)])]
+    [(1, None), (5, 0.9)]
+    """
+    settings = [(k, reach) for k, reach in settings]
+    for k, reach in settings:  # every setting checked before the base scores
+        StateReferencedDetector(base, k=k, reach=reach)
+    calibration_mode(level, pooled)
+    parts = None
+    for k, reach in settings:  # one detector's reference in memory at a time (the caller keeps any)
+        det = StateReferencedDetector(base, k=k, reach=reach)
+        parts = parts or det.calibration_windows(s1, s2, batch_size)
+        det.calibrate_on(parts, alpha, level, pooled)
+        yield det
+
+
+def fewest_reference_windows(splits: Mapping[str, Any], split_calibration: bool = False) -> int | None:
+    """The fewest reference windows a calibration window of any task is compared with: its task's
+    calib1 windows (``split_calibration``, the paper's split), or its task's windows of the other episodes of both
+    splits; ``None`` where the datasets do not say (the check is then left to the detector)."""
+    per_episode: Counter = Counter()  # (task, split, episode) -> windows
+    for name in ("calib1", "calib2"):
+        counts = _episode_window_counts(splits[name])
+        if counts is None:
+            return None
+        per_episode.update({(task, name, ep): n for (task, ep), n in counts.items()})
+    totals: Counter = Counter()
+    largest: dict[str, int] = {}
+    for (task, split, _), n in per_episode.items():
+        if split_calibration and split != "calib1":
+            continue
+        totals[task] += n
+        largest[task] = max(largest.get(task, 0), n)
+    if not totals:
+        return None
+    if split_calibration:
+        return min(totals.values())
+    return min(totals[t] - largest[t] for t in totals)
+
+
+def _episode_window_counts(dataset: Any) -> dict[tuple[str, Any], int] | None:
+    """Windows per (task, episode) of a window dataset, without reading its arrays."""
+    rows, names = getattr(dataset, "rows", None), getattr(dataset, "episode_names", None)
+    if rows is not None and names is not None:  # HDF5WindowDataset
+        ks, n = np.unique(np.asarray(rows)[:, 0], return_counts=True) if len(rows) else ([], [])
+        return {
+            (dataset.episode_attrs[names[int(k)]]["task_name"], int(k)): int(c)
+            for k, c in zip(ks, n, strict=True)
+        }
+    task, episode = getattr(dataset, "task", None), getattr(dataset, "episode", None)
+    if task is None or episode is None or len(task) != len(dataset):
+        return None
+    return dict(Counter(zip(map(str, task), np.asarray(episode).ravel().tolist(), strict=True)))
+
+
+def check_neighbours(
+    ks: Iterable[int], splits: Mapping[str, Any], split_calibration: bool = False, data: Any = "the data"
+) -> None:
+    """Refuse a ``k`` larger than :func:`fewest_reference_windows` (``data``: the file, for the message)."""
+    from rcnf_gym.errors import BadValueError
+
+    fewest = fewest_reference_windows(splits, split_calibration)
+    for k in ks:
+        if fewest is not None and k > fewest:
+            raise BadValueError(
+                "--k", k, f"at most {fewest}, the fewest reference windows of a task in {data}"
+            )

@@ -233,3 +233,37 @@ def test_in_the_monitor_its_score_is_the_monitors_and_a_jump_is_caught():
     }
     assert infos[-1]["anomaly_score"] == pytest.approx(float(det.score(last)[0]))
     assert infos[-1]["anomaly_threshold"] == det.thresholds["TASK_A"]
+
+
+def test_calibrated_settings_score_the_base_once_and_equal_calibrate(monkeypatch):
+    from rcnf_gym.detectors.state_reference import calibrated_settings
+
+    rng = np.random.default_rng(3)
+
+    def windows(n_episodes, seed):
+        r = np.random.default_rng(seed)
+        n = 8 * n_episodes
+        return phase_windows(r.choice([0.0, 10.0], n), r.normal(0, 0.1, n), np.arange(n) // 8, rng)
+
+    s1, s2, probe = windows(3, 1), windows(3, 2), windows(1, 3).get_batch(list(range(8)))
+    base = PhaseScore()
+    settings = [(1, None), (3, 0.5), (5, 0.9)]
+    one_by_one = []
+    for k, reach in settings:
+        det = StateReferencedDetector(base, k=k, reach=reach)
+        det.calibrate(s1, s2, alpha=0.2)
+        one_by_one.append(det)
+    calls = []
+    score_windows = base._score_windows
+    monkeypatch.setattr(base, "_score_windows", lambda *a, **kw: calls.append(1) or score_windows(*a, **kw))
+    together = list(calibrated_settings(base, s1, s2, settings, alpha=0.2))
+    assert len(calls) == 2  # calib1 and calib2, once for all three settings
+    assert [(d.k, d.reach) for d in together] == settings
+    for alone, det in zip(one_by_one, together, strict=True):
+        assert det.thresholds == pytest.approx(alone.thresholds)
+        assert det.calibration == alone.calibration
+        np.testing.assert_allclose(det.score(probe), alone.score(probe))
+    assert len({round(d.thresholds["a"], 9) for d in together}) > 1  # the settings do differ
+    with pytest.raises(ValueError, match="k must be a positive int"):
+        next(calibrated_settings(base, s1, s2, [(1, None), (0, None)]))
+    assert len(calls) == 2  # a bad setting is refused before the base scores

@@ -28,9 +28,9 @@ def write_demos(path, num_points=64, length=30, tasks=("TASK_A",), splits=DEMO_S
     return Path(path)
 
 
-def write_benchmark(path, anomalous=True, n=4, attrs=None, tasks=("TASK_A",)):
+def write_benchmark(path, anomalous=True, n=4, attrs=None, tasks=("TASK_A",), jump=0.8):
     """A benchmark file of ``n`` episodes of each of ``tasks``, every other one anomalous from frame
-    15 on (none with ``anomalous=False``)."""
+    15 on (none with ``anomalous=False``): its points move by ``jump``."""
     from rcnf_gym.data.episodes import write_episode_file
 
     episodes = []
@@ -38,7 +38,7 @@ def write_benchmark(path, anomalous=True, n=4, attrs=None, tasks=("TASK_A",)):
         for k in range(n):
             ep = fake_episode(30, task=task, seed=100 + 10 * i + k, split="test", init_state_id=40 + k)
             if anomalous and k % 2:
-                ep["points"][15:] += 0.8
+                ep["points"][15:] += jump
                 ep["anomaly_label"] = (np.arange(30) >= 15).astype(np.int8)
                 ep["attrs"].update(anomaly_type="slippage", t_anomaly=15, anomaly_params={})
             episodes.append((f"ep{k}" if i == 0 else f"t{i}_ep{k}", ep))
