@@ -56,6 +56,8 @@ class ReferenceGrid:
     rows: list[GridRow]
     best: Any
     benchmark: str
+    tasks: list[str] | None = None
+    """The tasks scored, where they are only some of the benchmark's (the base knows only those)."""
 
     @property
     def best_row(self) -> GridRow:
@@ -94,7 +96,8 @@ def reference_grid(
     checkpoint), its reference and thresholds from ``data``'s calib1/calib2 windows
     (``calibration``: :class:`~rcnf_gym.detectors.training.CalibrationOptions`), scored on the
     validation ``benchmark`` from the base's scores that ``evaluate(benchmark, [detector], eval_dir)``
-    cached; ``log``: each row's line as it is done."""
+    cached (the episodes of the tasks the base knows, as its reference is: ``evaluate(...,
+    tasks=...)`` of those tasks is enough); ``log``: each row's line as it is done."""
     from rcnf_gym.data.episodes import iter_episodes
     from rcnf_gym.detectors import load
     from rcnf_gym.detectors.state_reference import calibrated_settings, check_neighbours
@@ -112,8 +115,11 @@ def reference_grid(
     splits = open_splits(data, window, stride, getattr(base, "tasks", None), pad_start=True)
     calibration_splits_or_error(splits, data, "reference")
     check_neighbours(ks, splits, calibration.split_calibration, data)
-    episodes = list(score_benchmark(base, benchmark, cached=cached))
-    robot_states = {name: ep["robot_state"] for name, ep in iter_episodes(benchmark, ("robot_state",))}
+    names, tasks = _episodes_of(base, benchmark)
+    episodes = list(score_benchmark(base, benchmark, cached=cached, names=names))
+    robot_states = {
+        name: ep["robot_state"] for name, ep in iter_episodes(benchmark, ("robot_state",)) if name in names
+    }
     rows = [GridRow(None, None, summarize(episodes, window - 1))]
     if log:
         log(row_line(rows[0]))
@@ -150,7 +156,29 @@ def reference_grid(
         "value": float(best[0]),
         "settings": [[k, reach] for k, reach in settings],
     }
-    return ReferenceGrid(rows, chosen, str(benchmark))
+    return ReferenceGrid(rows, chosen, str(benchmark), tasks)
+
+
+def _episodes_of(base: Any, benchmark: str | Path) -> tuple[list[str], list[str] | None]:
+    """The benchmark's episodes of the tasks the base detector knows (as the reference's
+    calibration windows are), and those tasks where they are only some of the file's (else ``None``)."""
+    from rcnf_gym.data.episodes import episode_index
+    from rcnf_gym.errors import WrongFileKindError
+
+    index = episode_index(benchmark)
+    has = list(dict.fromkeys(str(a.get("task_name", "")) for a in index.values()))
+    known = getattr(base, "tasks", None)
+    if not known:
+        return list(index), None
+    tasks = [t for t in has if t in set(known)]
+    if not tasks:
+        raise WrongFileKindError(
+            benchmark,
+            f"no episode of the detector's tasks {list(known)} (it has {has})",
+            "a validation benchmark of the tasks the detector knows",
+        )
+    names = [n for n, a in index.items() if a.get("task_name") in tasks]
+    return names, (tasks if len(tasks) < len(has) else None)
 
 
 def row_line(row: GridRow) -> str:
@@ -189,8 +217,9 @@ def grid_table(grid: ReferenceGrid) -> str:
             + f" | {row.average.get('tpr', float('nan')):.3f} | {row.average.get('tnr', float('nan')):.3f}"
             f" | {row.figure:.4f} |"
         )
+    where = grid.benchmark if grid.tasks is None else f"{grid.benchmark}, tasks {', '.join(grid.tasks)} only"
     title = (
-        f"**State reference settings on {grid.benchmark}** (pooled frame AUC / AP; per episode TPR / TNR "
+        f"**State reference settings on {where}** (pooled frame AUC / AP; per episode TPR / TNR "
         "at the calibrated thresholds; base: the detector alone)"
     )
     return f"{title}\n\n" + "\n".join(lines) + "\n"
@@ -208,6 +237,7 @@ def write_grid(grid: ReferenceGrid, out_dir: str | Path) -> tuple[Path, Path]:
     chosen = grid.best_row
     record = {
         "benchmark": grid.benchmark,
+        "tasks": grid.tasks,
         "chosen": {"k": chosen.k, "reach": chosen.reach, "figure": chosen.figure},
         "rows": [{"k": r.k, "reach": r.reach, "figure": r.figure, "results": r.results} for r in grid.rows],
     }
