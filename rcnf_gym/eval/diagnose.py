@@ -96,7 +96,8 @@ def evaluated_episodes(
 ) -> tuple[object, list[EpisodeScores]]:
     """The detector of ``run`` and its scored episodes of ``benchmark``, from the score cache that
     ``rcnf-gym evaluate --out EVAL_DIR`` wrote (a :class:`~rcnf_gym.errors.MissingFileError` if it
-    has none for these weights and this file). Episodes whose anomaly's outcome check failed are
+    has none for these weights and this file): the episodes the cache holds (``evaluate --tasks``:
+    only those tasks'). Episodes whose anomaly's outcome check failed are
     left out, as ``evaluate`` leaves them out, unless ``unverified`` is set."""
     from rcnf_gym.detectors import load
     from rcnf_gym.errors import MissingFileError
@@ -114,7 +115,8 @@ def evaluated_episodes(
             f"--benchmark {benchmark} --detectors {run} --out {eval_dir}` first)",
         ) from err
     detector = load(checkpoint_path(run))
-    episodes = list(score_benchmark(detector, benchmark, cached=scores))
+    # the episodes cached only: after `evaluate --tasks`, those tasks' (nothing is scored here)
+    episodes = list(score_benchmark(detector, benchmark, cached=scores, names=list(scores)))
     return detector, [e for e in episodes if unverified or e.verified is not False]
 
 

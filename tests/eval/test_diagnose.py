@@ -205,6 +205,18 @@ def test_scores_not_cached_are_a_missing_file_error(evaluated, tmp_path):
         evaluated_episodes(evaluated.dir / "maha", other, evaluated.dir / "eval")
 
 
+def test_after_an_evaluation_of_some_tasks_only_theirs_are_read(tmp_path):
+    from episode_files import write_benchmark
+
+    from rcnf_gym.eval.evaluate import evaluate
+
+    bench = write_benchmark(tmp_path / "bench.h5", tasks=("TASK_A", "TASK_B"))
+    fit_mahalanobis(tmp_path / "maha")  # knows TASK_A only: TASK_B's episodes cannot be scored
+    evaluate(bench, [tmp_path / "maha"], tmp_path / "eval", progress=False, tasks=["TASK_A"])
+    _, episodes = evaluated_episodes(tmp_path / "maha", bench, tmp_path / "eval")
+    assert {e.task for e in episodes} == {"TASK_A"} and len(episodes) == 4
+
+
 @pytest.mark.parametrize(
     "module", ["rcnf_gym.eval.diagnose", "rcnf_gym.eval.diagnose_report", "rcnf_gym.eval.diagnose_smoothing"]
 )
