@@ -285,6 +285,7 @@ def evaluate(
     index = check_benchmark(benchmark)
     chosen = None if tasks is None else benchmark_tasks(index, tasks, benchmark)
     wanted = [n for n, a in index.items() if chosen is None or a.get("task_name") in chosen]
+    file_tasks = {a.get("task_name") for a in index.values()}
     if chosen is not None and not any(index[n].get("anomaly_type") for n in wanted):
         from rcnf_gym.errors import BadValueError
 
@@ -337,5 +338,5 @@ def evaluate(
         ablations,
         split=benchmark_split(benchmark),
         benchmark=None if kind == LIBERO_ANOMALY_10 else kind,
-        tasks=chosen,
+        tasks=chosen if chosen is not None and len(chosen) < len(file_tasks) else None,
     )

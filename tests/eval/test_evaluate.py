@@ -290,6 +290,9 @@ def test_tasks_restricts_the_scored_episodes_and_the_cache_grows_with_them(tmp_p
     names.clear()  # the other task by its name: all cached
     only_kitchen = evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, tasks=[kitchen])
     assert names == [] and set(only_kitchen["maha"]["slippage"]["per_task"]) == {kitchen}
+    evaluate(bench, [ckpt.parent], tmp_path / "eval", progress=False, tasks=[KITCHEN, book])
+    assert "scored_tasks" not in json.loads((tmp_path / "eval" / "results.json").read_text())  # all of them
+    assert " only**" not in (tmp_path / "eval" / "results.md").read_text()
 
 
 def test_a_detector_of_some_tasks_is_evaluated_on_them_and_bad_tasks_are_named(tmp_path, monkeypatch):
