@@ -42,6 +42,7 @@ nav:
       - One shared RC-NF or one per task: experiments/shared-vs-per-task.md
       - The task embedding (supplementary): experiments/task-embedding.md
       - RCPQNet width on Fetch: experiments/fetch-width.md
+      - The context monitor: experiments/context-monitor.md
   - API reference:
       - api/index.md
       - Environments: api/envs.md

@@ -35,7 +35,7 @@ monitor-only episode of the same init state and seed. The monitor-only outcome d
 the threshold, so it is rolled once and its alarms are counted at every threshold.
 
 ``--detector`` takes any Detector checkpoint (a run directory or a ``.pt`` file). Without it,
-``--train-baseline mahalanobis`` (or ``knn``) collects 16 expert demonstrations per task (8 train,
+``--train-baseline mahalanobis`` (or ``knn``, ``context``) collects 16 expert demonstrations per task (8 train,
 2 val, 3 + 3 calibration init states) into ``--workdir`` and fits and calibrates that baseline per
 task there (seconds; the demonstrations take about 5 s each on one core). Otherwise the detector of
 ``rcnf-gym demo`` (``runs/demo/rcnf``, the book task only) is used if it exists, or a small RC-NF is
@@ -430,7 +430,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--detector", default=None, help="a Detector checkpoint (run dir or .pt)")
     parser.add_argument(
         "--train-baseline",
-        choices=("mahalanobis", "knn"),
+        choices=("mahalanobis", "knn", "context"),
         default=None,
         help="without --detector: fit this baseline on 16 demonstrations per task, in --workdir",
     )

@@ -1,7 +1,8 @@
 """``rcnf-gym demo``: the whole pipeline, small, on the book task, in a few minutes on 2 cores.
 
 1. collect a few expert demonstrations of the book task (train / val / calib1 / calib2 init states);
-2. train RC-NF briefly and calibrate its threshold;
+2. train RC-NF briefly and the context monitor (:mod:`rcnf_gym.detectors.context`) beside it, and
+   calibrate their thresholds;
 3. roll the expert out under Gripper Open, Slippage and Spatial Misalignment (plus as many normal
    episodes) on held-out init states;
 4. evaluate: print the AUC / AP table and save the score-curve plot.
@@ -68,8 +69,10 @@ def run_demo(
 ) -> dict:
     """Run the four steps into ``out``; returns the evaluation results.
 
-    ``suite="extended"`` rolls the extended families out too (into ``benchmark_extended.h5``) and
-    evaluates the Mahalanobis and kNN baselines beside RC-NF (trained on the same demonstrations).
+    RC-NF (``out/rcnf``) and the context monitor (``out/context``) are evaluated on the same
+    episodes. ``suite="extended"`` rolls the extended families out too (into
+    ``benchmark_extended.h5``) and evaluates the Mahalanobis and kNN baselines beside them (trained
+    on the same demonstrations).
     Every argument is checked before the first episode is collected; a run stopped part-way goes on
     from what it finished when run again.
     """
@@ -92,7 +95,9 @@ def run_demo(
         out / "rcnf",
         options=TrainOptions(epochs=epochs, resume=True, progress=progress),
     )
-    detectors = [out / "rcnf"]
+    print("      and the context monitor (a k-NN over a 144-frame context), beside it")
+    train_detector("context", out / "demos.h5", out / "context", options=TrainOptions(progress=progress))
+    detectors = [out / "rcnf", out / "context"]
     if suite == "extended":
         for kind in ("mahalanobis", "knn"):
             train_detector(kind, out / "demos.h5", out / kind, options=TrainOptions(progress=progress))

@@ -15,7 +15,8 @@ evaluations and the window datasets that detectors train and calibrate on.
 - **the threshold at a frame**: :func:`threshold_at` (the user's value, else the detector's
   calibrated one; FailDetect's functional band gives its level at that frame);
 - **the verdict**: :func:`verdict` (one frame) and :func:`frame_verdicts` (a whole episode): an
-  alarm is ``score > threshold`` once the window is full, i.e. from frame ``T - 1`` on;
+  alarm is ``score > threshold`` once the window is full, i.e. from frame ``T - 1`` on (from the
+  detector's ``warmup`` where it sets one: :func:`detector_warmup`);
 - :class:`MonitorCore` and :class:`EpisodeMonitor`: the state a monitor keeps per episode and the
   one batched call that scores the episodes due (``score_every``).
 
@@ -142,6 +143,31 @@ def detector_window(detector: Any) -> int:
     return int(value)
 
 
+def detector_warmup(detector: Any) -> int:
+    """The frames of an episode before a detector's first possible alarm: its ``warmup`` where it
+    sets one (a detector calibrated on windows padded at the start, whose long context needs no
+    full window: the context monitor), else ``window - 1`` (the first full window).
+
+    >>> class Four:
+    ...     window = 4
+    >>> class Padded(Four):
+    ...     warmup = 1
+    >>> detector_warmup(Four()), detector_warmup(Padded())
+    (3, 1)
+    """
+    window = detector_window(detector)
+    value = getattr(detector, "warmup", None)
+    if value is None:
+        return window - 1
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not 0 <= value < window:
+        raise BadValueError(
+            f"{type(detector).__name__}.warmup",
+            value,
+            f"an int in [0, {window - 1}] (frames before its first alarm)",
+        )
+    return int(value)
+
+
 def score_rtol(detector: Any) -> float:
     """The relative tolerance within which ``detector`` scores a window the same in any batch:
     :data:`FAILDETECT_SCORE_RTOL` if FailDetect scores (itself, a member, or the base), else
@@ -193,7 +219,8 @@ def threshold_at(detector: Any, task: str, t: Any, threshold: float | Mapping | 
 
 
 def verdict(score: float, threshold: float, full: bool) -> tuple[float, float, bool]:
-    """What a monitor reports for one scored window: score, threshold, alarm (only once full).
+    """What a monitor reports for one scored window: score, threshold, alarm (only once ``full``:
+    past the detector's :func:`detector_warmup`).
 
     >>> verdict(2.0, 1.0, full=True), verdict(2.0, 1.0, full=False)
     ((2.0, 1.0, True), (2.0, 1.0, False))
@@ -201,11 +228,13 @@ def verdict(score: float, threshold: float, full: bool) -> tuple[float, float, b
     return float(score), float(threshold), bool(full and score > threshold)
 
 
-def frame_verdicts(scores: Any, thresholds: Any, window: int) -> np.ndarray:
-    """:func:`verdict`'s alarm for every frame of an episode at once (frames ``0..T-2`` never alarm),
-    what :meth:`~rcnf_gym.eval.metrics.EpisodeScores.alarms` counts with ``warmup = T - 1``."""
+def frame_verdicts(scores: Any, thresholds: Any, window: int, warmup: int | None = None) -> np.ndarray:
+    """:func:`verdict`'s alarm for every frame of an episode at once (frames before ``warmup``,
+    default ``window - 1``, never alarm), what :meth:`~rcnf_gym.eval.metrics.EpisodeScores.alarms`
+    counts with the same ``warmup``."""
     scores = np.asarray(scores, dtype=np.float64)
-    return (np.arange(len(scores)) >= window - 1) & (scores > np.asarray(thresholds, dtype=np.float64))
+    first = window - 1 if warmup is None else warmup
+    return (np.arange(len(scores)) >= first) & (scores > np.asarray(thresholds, dtype=np.float64))
 
 
 # --------------------------------------------------------------------------------------- batching
@@ -345,6 +374,8 @@ class MonitorCore:
         self.score_every = checked_score_every(score_every)
         self.detector = detector
         self.window = detector_window(detector) if window is None else FrameWindow(window).length
+        self.warmup = detector_warmup(detector) if window is None else self.window - 1
+        """Frames before an episode's first possible alarm (:func:`detector_warmup`)."""
         self.threshold = threshold
 
     def start(self, obs: Mapping[str, Any], task: str) -> EpisodeMonitor:
@@ -362,7 +393,11 @@ class MonitorCore:
     def judge(self, episode: EpisodeMonitor, score: float) -> None:
         """Set ``episode.last`` to the verdict of ``score``, the score of its current window."""
         threshold = float(self.threshold_at(episode.task, episode.t))
-        episode.last = verdict(score, threshold, episode.window.full)
+        episode.last = verdict(score, threshold, self.ready(episode))
+
+    def ready(self, episode: EpisodeMonitor) -> bool:
+        """Whether ``episode``'s current frame can alarm (past the warmup)."""
+        return episode.t >= self.warmup
 
     def batch(self, episodes: Sequence[EpisodeMonitor]) -> dict[str, Any]:
         """The detector batch of the episodes' current windows."""

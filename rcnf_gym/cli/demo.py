@@ -15,7 +15,8 @@ from rcnf_gym.cli.common import add_progress, add_workers, output_dir, positive_
 
 
 def run_demo_command(args: argparse.Namespace) -> int:
-    """The whole pipeline, small: book-task demos, brief RC-NF training, three anomalies, the table."""
+    """The whole pipeline, small: book-task demos, brief RC-NF training and the context monitor
+    beside it, three anomalies, the table."""
     from rcnf_gym.demo import run_demo
 
     output_dir(args.out)

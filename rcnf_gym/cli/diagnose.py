@@ -36,7 +36,7 @@ def run_diagnose(args: argparse.Namespace) -> int:
     from rcnf_gym.eval.diagnose_report import diagnosis_markdown
     from rcnf_gym.eval.diagnose_smoothing import check_test_settings, smoothing_markdown, smoothing_table
     from rcnf_gym.eval.evaluate import check_benchmark, check_detectors, detector_name
-    from rcnf_gym.monitoring import detector_window
+    from rcnf_gym.monitoring import detector_warmup
 
     smoothing = args.smoothing is not None
     refuse_unless(not smoothing, set_flags(args, DIAGNOSIS_ONLY), "to the diagnosis (without --smoothing)")
@@ -56,7 +56,7 @@ def run_diagnose(args: argparse.Namespace) -> int:
     output_dir(out)
     detector, episodes = evaluated_episodes(args.detector, benchmark, args.eval, args.include_unverified)
     if smoothing:
-        result = smoothing_table(episodes, rows, detector_window(detector) - 1)
+        result = smoothing_table(episodes, rows, detector_warmup(detector))
         text = smoothing_markdown(result, f"Score smoothing: {name} on {benchmark}")
         stem = "smoothing"
     else:

@@ -1,5 +1,5 @@
 """``rcnf-gym train``, ``calibrate``, ``reference`` and ``combine``: making detectors from
-demonstrations. ``train --kind rcnf|faildetect|mahalanobis|knn`` trains any kind through
+demonstrations. ``train --kind rcnf|faildetect|mahalanobis|knn|context`` trains any kind through
 :func:`rcnf_gym.detectors.training.train_detector`; every setting of the kind's config dataclass is
 a flag (``--hidden``, ``--flow-steps``, ``--down-dims``, ...), with the dataclass's default, and a
 flag of another kind is refused. ``train-baseline`` is the deprecated name of ``train --kind``.
@@ -8,8 +8,8 @@ flag of another kind is refused. ``train-baseline`` is the deprecated name of ``
 >>> args = build_parser().parse_args(["train", "--data", "demos.h5", "--epochs", "3"])
 >>> args.kind, args.epochs, args.out, args.func.__name__
 ('rcnf', 3, None, 'run_train')
->>> sorted(k for k, kinds in OPTION_KINDS.items() if kinds == ("knn",))
-['k', 'max_reference']
+>>> OPTION_KINDS["k"], sorted(k for k, kinds in OPTION_KINDS.items() if kinds == ("context",))
+(('knn', 'context'), ['context_weight', 'short_window', 'still_step'])
 """
 
 from __future__ import annotations
@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from rcnf_gym.cli.common import add_progress, deprecated, output_dir, output_file, positive_int
-from rcnf_gym.detectors.training import KINDS, KNN_DEFAULTS, NEURAL, CalibrationOptions, TrainOptions
+from rcnf_gym.detectors.training import (
+    KINDS,
+    KNN_DEFAULTS,
+    NEURAL,
+    CalibrationOptions,
+    TrainOptions,
+    config_defaults,
+)
 from rcnf_gym.errors import BadValueError, ConflictingOptionsError
 
 _CAL = CalibrationOptions()
@@ -48,6 +55,9 @@ FIELD_HELP = {
     "time_scale": "flow time to U-Net step",
     "k": "neighbours averaged",
     "max_reference": "reference windows kept per task",
+    "short_window": "frames of the short window inside the context window",
+    "context_weight": "weight of the context features against the short window's",
+    "still_step": "metres a step below which the arm counts as still",
 }
 
 
@@ -63,6 +73,7 @@ def _kind_fields() -> dict[str, dict[str, Any]]:
         "faildetect": fd,
         "knn": dict(KNN_DEFAULTS),
         "mahalanobis": {"window": KNN_DEFAULTS["window"]},
+        "context": config_defaults("context"),
     }
 
 
@@ -85,7 +96,7 @@ OPTION_KINDS: dict[str, tuple[str, ...]] = {
 
 def add_settings_arguments(p: argparse.ArgumentParser) -> None:
     """One flag per setting of every kind's config, default ``None`` (the dataclass's value)."""
-    titles = {"rcnf": "RC-NF", "faildetect": "FailDetect", "knn": "k-NN"}
+    titles = {"rcnf": "RC-NF", "faildetect": "FailDetect", "knn": "k-NN", "context": "context monitor"}
     groups = {kind: p.add_argument_group(f"{titles[kind]} settings (--kind {kind})") for kind in titles}
     shared = p.add_argument_group("settings of several kinds")
     for name in SETTINGS:
@@ -326,7 +337,13 @@ def run_calibrate(args: argparse.Namespace) -> int:
     out = checkpoint_path(args.out) if args.out is not None else ckpt
     output_file(out)
     det = load(ckpt)
-    splits = open_splits(args.data, detector_window(det), args.stride, getattr(det, "tasks", None))
+    splits = open_splits(
+        args.data,
+        detector_window(det),
+        args.stride,
+        getattr(det, "tasks", None),
+        pad_start=getattr(det, "pad_start", False),
+    )
     calibration_splits_or_error(splits, args.data, "calibrate")
     calibration.apply(det, splits)
     out = det.save(out)
@@ -367,27 +384,40 @@ def add_calibrate_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 # ----------------------------------------------------------------------------- reference
+GRID_ONLY = ("val_benchmark", "val_eval")
+"""The flags of ``reference --grid`` (refused without it)."""
+
+
 def run_reference(args: argparse.Namespace) -> int:
-    """A detector's score relative to the normal score of similar robot states."""
+    """A detector's score relative to the normal score of similar robot states (``--grid``: the
+    best of several ``--k`` x ``--reach`` settings on a validation benchmark)."""
+    from rcnf_gym.cli.common import refuse_unless, set_flags
     from rcnf_gym.detectors import load
-    from rcnf_gym.detectors.state_reference import StateReferencedDetector
+    from rcnf_gym.detectors.state_reference import StateReferencedDetector, check_neighbours
     from rcnf_gym.detectors.training import calibration_splits_or_error, open_splits, thresholds_report
     from rcnf_gym.eval.evaluate import checkpoint_path
 
+    refuse_unless(args.grid, set_flags(args, GRID_ONLY), "with --grid")
+    for flag, values in (("--k", args.k), ("--reach", args.reach)):
+        if len(values) > 1 and not args.grid:
+            shown = " ".join("none" if v is None else str(v) for v in values)
+            raise ConflictingOptionsError(
+                f"{flag} {shown}: several values apply with --grid only; give one, or add --grid "
+                "(with --val-benchmark and --val-eval)"
+            )
     ckpt = detector_of(args)
     calibration = calibration_of(args)
+    if args.grid:
+        return _reference_grid(args, ckpt, calibration)
     out = checkpoint_path(args.out)
     output_file(out)
-    det = StateReferencedDetector(load(ckpt), k=args.k)
+    (k,), (reach,) = args.k, args.reach
+    det = StateReferencedDetector(load(ckpt), k=k, reach=reach)
     # every frame's window, padded at the start as the monitor and `evaluate` pad it: the reference
     # must know what the first frames of an episode look like too
     splits = open_splits(args.data, det.window, args.stride, getattr(det.base, "tasks", None), pad_start=True)
     calibration_splits_or_error(splits, args.data, "reference")
-    fewest = min_windows_per_task(splits, calibration)
-    if fewest is not None and args.k > fewest:
-        raise BadValueError(
-            "--k", args.k, f"at most {fewest}, the fewest reference windows of a task in {args.data}"
-        )
+    check_neighbours([k], splits, calibration.split_calibration, args.data)
     calibration.apply(det, splits)
     written = det.save(out)
     print(thresholds_report(det))
@@ -395,49 +425,60 @@ def run_reference(args: argparse.Namespace) -> int:
     return 0
 
 
-def min_windows_per_task(splits: Any, calibration: CalibrationOptions) -> int | None:
-    """The fewest reference windows a calibration window of any task is compared with: its task's
-    calib1 windows (``--split-calibration``), or its task's windows of the other episodes of both
-    splits; ``None`` where the datasets do not say (the check is then left to the detector)."""
-    from collections import Counter
+def _reference_grid(args: argparse.Namespace, ckpt: Path, calibration: CalibrationOptions) -> int:
+    """``reference --grid``: :func:`~rcnf_gym.eval.reference_grid.reference_grid`, its table printed
+    and written, the best setting's detector saved as OUT/model.pt."""
+    from rcnf_gym.detectors.training import thresholds_report
+    from rcnf_gym.eval.reference_grid import check_validation_benchmark, reference_grid, write_grid
 
-    per_episode: Counter = Counter()  # (task, split, episode) -> windows
-    for name in ("calib1", "calib2"):
-        counts = _episode_window_counts(splits[name])
-        if counts is None:
-            return None
-        per_episode.update({(task, name, ep): n for (task, ep), n in counts.items()})
-    totals: Counter = Counter()
-    largest: dict[str, int] = {}
-    for (task, split, _), n in per_episode.items():
-        if calibration.split_calibration and split != "calib1":
-            continue
-        totals[task] += n
-        largest[task] = max(largest.get(task, 0), n)
-    if not totals:
+    missing = [
+        f for f, v in (("--val-benchmark", args.val_benchmark), ("--val-eval", args.val_eval)) if v is None
+    ]
+    if missing:
+        raise ConflictingOptionsError(
+            f"--grid needs {' and '.join(missing)}: the validation benchmark the settings are compared "
+            "on, and the `rcnf-gym evaluate --out` folder whose score cache has the detector's scores of it"
+        )
+    if args.out.suffix == ".pt":
+        raise ConflictingOptionsError(
+            f"--out {args.out}: with --grid, a run folder (it gets model.pt, grid.md, grid.json); got a .pt file"
+        )
+    output_dir(args.out)
+    check_validation_benchmark(args.val_benchmark)
+    grid = reference_grid(
+        ckpt,
+        args.data,
+        args.val_benchmark,
+        args.val_eval,
+        ks=args.k,
+        reaches=args.reach,
+        calibration=calibration,
+        stride=args.stride,
+    )
+    md, js = write_grid(grid, args.out)
+    written = grid.best.save(args.out / "model.pt")
+    print(md.read_text())
+    print(thresholds_report(grid.best))
+    print(f"chose {grid.best_row.label} ((AUC+AP)/2 {grid.best_row.figure:.4f} on {args.val_benchmark})")
+    print(f"wrote {written}, {md.name} and {js.name}")
+    return 0
+
+
+def reach_value(text: str) -> float | None:
+    """An argparse type: a ``--reach`` quantile in (0, 1), or ``none`` (no fallback).
+
+    >>> reach_value("0.5"), reach_value("None")
+    (0.5, None)
+    """
+    if text.strip().lower() == "none":
         return None
-    if calibration.split_calibration:
-        return min(totals.values())
-    return min(totals[t] - largest[t] for t in totals)
-
-
-def _episode_window_counts(dataset: Any) -> dict[tuple[str, Any], int] | None:
-    """Windows per (task, episode) of a window dataset, without reading its arrays."""
-    import numpy as np
-
-    rows, names = getattr(dataset, "rows", None), getattr(dataset, "episode_names", None)
-    if rows is not None and names is not None:  # HDF5WindowDataset
-        ks, n = np.unique(np.asarray(rows)[:, 0], return_counts=True) if len(rows) else ([], [])
-        return {
-            (dataset.episode_attrs[names[int(k)]]["task_name"], int(k)): int(c)
-            for k, c in zip(ks, n, strict=True)
-        }
-    task, episode = getattr(dataset, "task", None), getattr(dataset, "episode", None)
-    if task is None or episode is None or len(task) != len(dataset):
-        return None
-    from collections import Counter
-
-    return dict(Counter(zip(map(str, task), np.asarray(episode).ravel().tolist(), strict=True)))
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, expected a quantile in (0, 1) or 'none'") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"got {value}, expected a quantile in (0, 1) or 'none'")
+    return value
 
 
 def add_reference_parser(sub: Any) -> argparse.ArgumentParser:
@@ -446,17 +487,61 @@ def add_reference_parser(sub: Any) -> argparse.ArgumentParser:
         help="4. a detector scored relative to similar normal robot states",
         description="Wrap a trained detector (any kind) in a StateReferencedDetector: each window's "
         "score minus the mean score of the K calibration windows of its task with the closest robot "
-        "state. The calib1/calib2 windows become the reference, and the thresholds are set on their "
-        "referenced scores (each window against its task's other episodes). Writes OUT/model.pt.",
+        "state (beyond REACH, the quantile of normal windows' distances, the level gives way to the "
+        "task's median). The calib1/calib2 windows become the reference, and the thresholds are set "
+        "on their referenced scores (each window against its task's other episodes). Writes "
+        "OUT/model.pt. --grid: every --k x --reach setting on a validation benchmark, a table of them "
+        "(OUT/grid.md, grid.json), and the best (AUC+AP)/2 one as OUT/model.pt.",
     )
     add_detector_argument(p, required=True)
     p.add_argument("--data", type=Path, required=True, help="demonstrations HDF5 file (calib1, calib2)")
-    p.add_argument("--k", type=positive_int, default=5, help="neighbours averaged (default: 5)")
+    p.add_argument(
+        "--k",
+        type=positive_int,
+        nargs="+",
+        default=[5],
+        help="neighbours averaged (default: 5); with --grid, several",
+    )
+    p.add_argument(
+        "--reach",
+        type=reach_value,
+        nargs="+",
+        default=[0.9],
+        metavar="Q|none",
+        help="quantile of the normal windows' k-th-neighbour distances beyond which the level gives way "
+        "to the task's median score, or 'none' (default: 0.9); with --grid, several",
+    )
     p.add_argument(
         "--stride", type=positive_int, default=1, help="frames between consecutive windows (default: 1)"
     )
-    p.add_argument("--out", type=Path, required=True, help="run folder (writes OUT/model.pt) or .pt file")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="run folder (writes OUT/model.pt) or .pt file; with --grid, a run folder",
+    )
     add_calibration_arguments(p)
+    grid = p.add_argument_group(
+        "grid", "--grid: choose k and reach on a validation benchmark (never the test one)"
+    )
+    grid.add_argument(
+        "--grid",
+        action="store_true",
+        help="try every --k x --reach; print and write the table, keep the best (AUC+AP)/2 as OUT/model.pt",
+    )
+    grid.add_argument(
+        "--val-benchmark",
+        type=Path,
+        default=None,
+        help="the validation benchmark (`build-benchmark --split val`; a test-split file is refused)",
+    )
+    grid.add_argument(
+        "--val-eval",
+        type=Path,
+        default=None,
+        help="the folder of `rcnf-gym evaluate --benchmark VAL --detectors DETECTOR --out DIR`: "
+        "the detector's cached scores of the validation episodes",
+    )
     p.set_defaults(func=run_reference)
     return p
 

@@ -34,6 +34,7 @@ _REGISTRY["mahalanobis"] = "rcnf_gym.detectors.baselines:MahalanobisDetector"
 _REGISTRY["knn"] = "rcnf_gym.detectors.baselines:KNNDetector"
 _REGISTRY["per_task"] = "rcnf_gym.detectors.per_task:PerTaskDetector"
 _REGISTRY["state_referenced"] = "rcnf_gym.detectors.state_reference:StateReferencedDetector"
+_REGISTRY["context"] = "rcnf_gym.detectors.context:ContextKNNDetector"
 
 
 class CheckpointError(ValueError):
@@ -166,6 +167,11 @@ class Detector(abc.ABC):
     (:func:`~rcnf_gym.monitoring.detector_window` reads it). Set it in the subclass: a class or
     instance attribute, or a property (RC-NF and FailDetect: their config's); ``None`` only until
     :meth:`fit` learns it from the data (the feature baselines)."""
+
+    pad_start: ClassVar[bool] = False
+    """Whether the detector trains and calibrates on windows padded at the episode start (frames
+    before 0 repeat frame 0, what a monitor scores there) rather than on full windows only: a
+    detector with a long window sets it, so that its thresholds cover an episode's first frames."""
 
     def __init__(self) -> None:
         self.thresholds: dict[str, float] = {}

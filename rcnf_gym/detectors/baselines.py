@@ -37,7 +37,8 @@ from rcnf_gym.data.windows import WindowDataset, check_batch, iter_batches
 from rcnf_gym.detectors.base import Detector
 
 
-def _numpy(x: Any) -> np.ndarray:
+def as_numpy(x: Any) -> np.ndarray:
+    """A float64 NumPy array of ``x`` (a torch tensor is detached and moved to the CPU first)."""
     if type(x).__module__.split(".")[0] == "torch":
         x = x.detach().cpu().numpy()
     return np.asarray(x, dtype=np.float64)
@@ -45,7 +46,7 @@ def _numpy(x: Any) -> np.ndarray:
 
 def window_features(batch: Mapping[str, Any]) -> np.ndarray:
     """``(B, 2N + 16 + 2(T-1))``: last frame's points, last robot state, per-frame mean point motion."""
-    pts, rs = _numpy(batch["points"]), _numpy(batch["robot_state"])
+    pts, rs = as_numpy(batch["points"]), as_numpy(batch["robot_state"])
     motion = np.diff(pts, axis=1).mean(axis=2)  # (B, T-1, 2)
     return np.concatenate([pts[:, -1].reshape(len(pts), -1), rs[:, -1], motion.reshape(len(pts), -1)], axis=1)
 
@@ -73,7 +74,18 @@ class FeatureBaseline(Detector):
         params = {p: getattr(self, p) for p in self.params}
         return SimpleNamespace(window=self.window, num_points=self.num_points, seed=self.seed, **params)
 
-    # -- per-task model, in the subclasses ---------------------------------------------------
+    # -- features and per-task model, in the subclasses -----------------------------------------
+    def features(self, batch: Mapping[str, Any]) -> np.ndarray:
+        """The ``(B, D)`` feature vectors of a window batch (:func:`window_features`)."""
+        return window_features(batch)
+
+    def standardised(self, feats: np.ndarray) -> np.ndarray:
+        """Features in the training windows' units (per-feature mean 0, std 1)."""
+        return (feats - self.mean) / self.std
+
+    def _check_window(self, length: int) -> None:
+        """Refuse training windows of ``length`` frames that the features do not fit (none by default)."""
+
     def _fit_task(self, feats: np.ndarray, rng: np.random.Generator) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
@@ -90,16 +102,17 @@ class FeatureBaseline(Detector):
         if len(train) == 0:
             raise ValueError("the training set has no windows")
         first = np.shape(train[0]["points"])
+        self._check_window(int(first[0]))
         self.window, self.num_points = int(first[0]), int(first[1])
         feats, tasks = [], []
         for batch in iter_batches(train, 1024):
             check_batch(batch, window=self.window, num_points=self.num_points)
-            feats.append(window_features(batch))
+            feats.append(self.features(batch))
             tasks += [str(t) for t in batch["task"]]
         f, t = np.concatenate(feats), np.asarray(tasks, dtype=object)
         self.mean, std = f.mean(axis=0), f.std(axis=0)
         self.std = np.where(std < 1e-6, 1.0, std)
-        z = (f - self.mean) / self.std
+        z = self.standardised(f)
         self.vocab = TaskVocabulary.build(train.tasks, getattr(train, "prompts", None), dim=2)
         rng = np.random.default_rng(self.seed)
         self.models = {}
@@ -130,7 +143,7 @@ class FeatureBaseline(Detector):
         self._require()
         check_batch(batch, window=self.window, num_points=self.num_points)
         keys = [self.resolve_task(t) for t in batch["task"]]
-        z = (window_features(batch) - self.mean) / self.std
+        z = self.standardised(self.features(batch))
         out = np.empty(len(keys))
         for key in dict.fromkeys(keys):
             rows = np.array([k == key for k in keys])
@@ -166,7 +179,7 @@ class FeatureBaseline(Detector):
         det.vocab = TaskVocabulary.from_dict(ckpt["vocabulary"])
         det.mean = np.asarray(ckpt["normalization"]["feature_mean"], dtype=np.float64)
         det.std = np.asarray(ckpt["normalization"]["feature_std"], dtype=np.float64)
-        det.models = {k: {n: _numpy(a) for n, a in m.items()} for k, m in ckpt["state_dict"].items()}
+        det.models = {k: {n: as_numpy(a) for n, a in m.items()} for k, m in ckpt["state_dict"].items()}
         det._cache = {}
         det._restore_common(ckpt)
         return det

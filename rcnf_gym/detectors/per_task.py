@@ -49,7 +49,7 @@ class PerTaskDetector(Detector):
     kind = "per_task"
 
     def __init__(self, members: Mapping[str, Detector]) -> None:
-        from rcnf_gym.monitoring import detector_window
+        from rcnf_gym.monitoring import detector_warmup, detector_window
 
         super().__init__()
         if not members:
@@ -77,6 +77,8 @@ class PerTaskDetector(Detector):
         if len(set(windows.values())) > 1:
             raise ValueError(f"members use different window lengths {windows}; all must share one T")
         self.window = next(iter(windows.values()))
+        self.pad_start = any(getattr(m, "pad_start", False) for m in self.members.values())
+        self.warmup = max(detector_warmup(m) for m in self.members.values())
         self.thresholds = {
             t: m.thresholds[t] for m in self.members.values() for t in m.thresholds if t in self._owner
         }

@@ -141,7 +141,7 @@ class StateReferencedDetector(Detector):
     kind = "state_referenced"
 
     def __init__(self, base: Detector, k: int = 5, reach: float | None = 0.9) -> None:
-        from rcnf_gym.monitoring import detector_window
+        from rcnf_gym.monitoring import detector_warmup, detector_window
 
         super().__init__()
         if not isinstance(base, Detector):
@@ -154,6 +154,7 @@ class StateReferencedDetector(Detector):
         self.k = int(k)
         self.reach = None if reach is None else float(reach)
         self.window = detector_window(base)
+        self.warmup = detector_warmup(base)
         self.reference: dict[str, _Reference] = {}
 
     @property

@@ -38,7 +38,7 @@ from rcnf_gym.errors import (
     check_positive_int,
 )
 
-KINDS = ("rcnf", "faildetect", "mahalanobis", "knn")
+KINDS = ("rcnf", "faildetect", "mahalanobis", "knn", "context")
 """The detector kinds :func:`train_detector` trains."""
 
 NEURAL = ("rcnf", "faildetect")
@@ -124,6 +124,10 @@ def config_defaults(kind: str) -> dict[str, Any]:
         return dict(KNN_DEFAULTS)
     if kind == "mahalanobis":
         return {"window": DEFAULT_WINDOW}
+    if kind == "context":
+        from rcnf_gym.detectors.context import CONTEXT_DEFAULTS
+
+        return dict(CONTEXT_DEFAULTS)
     raise UnknownNameError("--kind", kind, KINDS)
 
 
@@ -161,6 +165,8 @@ def resolve_config(
 
         settings["down_dims"] = tuple(settings["down_dims"])
         _checked(lambda: FailDetectConfig(**settings))
+    elif kind == "context":
+        _checked(lambda: build_detector(kind, settings))
     else:
         check_positive_int("window", settings["window"], minimum=2)
         if kind == "knn":
@@ -285,6 +291,10 @@ def build_detector(kind: str, settings: Mapping[str, Any], options: TrainOptions
 
     if kind == "knn":
         return KNNDetector(k=settings["k"], max_reference=settings["max_reference"], seed=options.seed)
+    if kind == "context":
+        from rcnf_gym.detectors.context import ContextKNNDetector
+
+        return ContextKNNDetector(**settings, seed=options.seed)
     return MahalanobisDetector(seed=options.seed)
 
 
@@ -394,8 +404,11 @@ def train_detector(
             "calibration": None if calibration is None else asdict(calibration),
         },
     )
+    from rcnf_gym.detectors.base import detector_class
+
+    pad_start = detector_class(kind).pad_start
     if not per_task:
-        splits = open_splits(data, window, stride, tasks)
+        splits = open_splits(data, window, stride, tasks, pad_start=pad_start)
         return _train_one(kind, settings, given, splits, out, options, calibration, log, label)
     from rcnf_gym.detectors import load
     from rcnf_gym.detectors.per_task import PerTaskDetector
@@ -410,7 +423,7 @@ def train_detector(
             _refuse_other_settings(members[key], kind, settings, str(task_out / "model.pt"))
             continue
         log(f"[task {i + 1}/{len(keys)}] {key}")
-        splits = open_splits(data, window, stride, [key])
+        splits = open_splits(data, window, stride, [key], pad_start=pad_start)
         members[key] = _train_one(kind, settings, given, splits, task_out, options, calibration, log, label)
     det = PerTaskDetector(members)
     det.save(out / "model.pt")

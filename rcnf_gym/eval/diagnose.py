@@ -268,9 +268,9 @@ def diagnose(
     """Every part of the diagnosis of ``detector``'s scored ``episodes`` of ``benchmark``
     (``score_benchmark(detector, benchmark, cached=...)``); ``demos``: also the split levels.
     Frames before the detector's first full window (T - 1) are left out of the normal levels."""
-    from rcnf_gym.monitoring import detector_window
+    from rcnf_gym.monitoring import detector_warmup
 
-    warmup = detector_window(detector) - 1
+    warmup = detector_warmup(detector)
     frames = episode_frames(benchmark)
     return {
         "warmup": warmup,

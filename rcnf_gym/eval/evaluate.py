@@ -20,7 +20,7 @@ from rcnf_gym.eval.score_cache import (
     save_member_entries,
     scoring_fingerprint,
 )
-from rcnf_gym.monitoring import detector_window
+from rcnf_gym.monitoring import detector_warmup
 
 if TYPE_CHECKING:
     from rcnf_gym.eval.backends import Backend
@@ -325,7 +325,7 @@ def evaluate(
             save_member_entries(cache_dir, detector, benchmark, scored[name])
         if not unverified:
             scored[name] = [e for e in scored[name] if e.verified is not False]
-        warmups[name] = detector_window(detector) - 1
+        warmups[name] = detector_warmup(detector)
         if is_rcnf(detector):
             ablations.append(name)
     from rcnf_gym.data.benchmark import LIBERO_ANOMALY_10, benchmark_kind, benchmark_split

@@ -278,7 +278,13 @@ def _calibrate(step: Step, log: Callable[[str], None]) -> None:
         tasks = getattr(det.base, "tasks", None)
         splits = open_splits(s["data"], det.window, s["stride"], tasks, pad_start=True)
     else:
-        splits = open_splits(s["data"], detector_window(det), s["stride"], getattr(det, "tasks", None))
+        splits = open_splits(
+            s["data"],
+            detector_window(det),
+            s["stride"],
+            getattr(det, "tasks", None),
+            pad_start=getattr(det, "pad_start", False),
+        )
     calibration_splits_or_error(splits, s["data"], step.stage)
     _calibration(s).apply(det, splits)
     out = checkpoint_path(s["out"] or s["detector"])

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rcnf_gym.detectors.training import KINDS
 from rcnf_gym.errors import BadValueError, CorruptFileError, MissingFileError, UnknownNameError
 
 STAGES = ("data", "benchmark", "train", "combine", "calibrate", "reference", "evaluate", "plots")
@@ -89,7 +90,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "workers": _WORKERS,
     },
     "train": {
-        "kind": Key(str, doc="detector kind", choices=("rcnf", "faildetect", "mahalanobis", "knn")),
+        "kind": Key(str, doc="detector kind", choices=KINDS),
         "data": Key(str, doc="demonstrations file"),
         "out": Key(str, doc="run folder (OUT/model.pt)"),
         "tasks": Key(str, "data", "'data' (every task in the file) or a --tasks value"),

@@ -153,7 +153,10 @@ class RCNFMonitorWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 self.core.judge(episode, float(self.scoring.score(self.core.batch([episode]))[0]))
             else:
                 self.scoring.submit(self.core.batch([episode]))
-                self._pending = (float(self.core.threshold_at(episode.task, episode.t)), episode.window.full)
+                self._pending = (
+                    float(self.core.threshold_at(episode.task, episode.t)),
+                    self.core.ready(episode),
+                )
         self.threshold = episode.last[1]
         self.scores.append(episode.last[0])
         return episode.info(info)

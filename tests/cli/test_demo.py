@@ -62,10 +62,11 @@ def test_the_demo_trains_through_the_library(tmp_path, monkeypatch):
     assert calls == [
         ("collect", "demos.h5"),
         ("train", "rcnf", 3),
+        ("train", "context", None),
         ("train", "mahalanobis", None),
         ("train", "knn", None),
         ("collect", "benchmark_extended.h5"),
-        ("evaluate", ["rcnf", "mahalanobis", "knn"]),
+        ("evaluate", ["rcnf", "context", "mahalanobis", "knn"]),
     ]
 
 

@@ -233,7 +233,7 @@ def test_the_optimisation_defaults_in_the_help_are_the_training_configs():
         ),
         (
             ["--kind", "mahalanobis", "--k", "3"],
-            "--k (--kind knn) applies to another kind, not --kind mahalanobis",
+            "--k (--kind knn/context) applies to another kind, not --kind mahalanobis",
         ),
         (
             ["--kind", "faildetect", "--ablation", "no_robot_state"],

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from monitoring_contract import KINDS, LENGTH, WINDOW
 
-from rcnf_gym.monitoring import frame_verdicts, score_rtol, threshold_at
+from rcnf_gym.monitoring import detector_warmup, frame_verdicts, score_rtol, threshold_at
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -164,10 +164,13 @@ def test_every_monitor_and_evaluation_gives_the_same_scores_thresholds_and_verdi
         np.testing.assert_array_equal(
             ref["anomaly_threshold"], [threshold_at(detector, task, t) for t in range(LENGTH)]
         )
+        warmup = detector_warmup(detector)
         np.testing.assert_array_equal(
-            ref["anomaly_detected"], frame_verdicts(ref["anomaly_score"], ref["anomaly_threshold"], WINDOW)
+            ref["anomaly_detected"],
+            frame_verdicts(ref["anomaly_score"], ref["anomaly_threshold"], WINDOW, warmup),
         )
-        assert not ref["anomaly_detected"][: WINDOW - 1].any()
+        assert not ref["anomaly_detected"][:warmup].any()
+        assert warmup == (WINDOW - 1 if kind != "context" else detector.short_window - 1)
 
         for name, records in online.items():
             got = records[which]

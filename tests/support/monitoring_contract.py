@@ -9,7 +9,7 @@ import numpy as np
 WINDOW, NUM_POINTS, LENGTH = 6, 8, 40
 TASKS = {"task_right": 0.0, "task_up": np.pi / 2}
 PROMPTS = {"task_right": "move the objects right", "task_up": "move the objects up"}
-KINDS = ("rcnf", "faildetect", "mahalanobis", "knn", "per_task", "state_referenced")
+KINDS = ("rcnf", "faildetect", "mahalanobis", "knn", "context", "per_task", "state_referenced")
 
 
 def toy_episode(
@@ -80,6 +80,10 @@ def build(kind: str, train, s1, s2):
         det = MahalanobisDetector().fit(train)
     elif kind == "knn":
         det = KNNDetector(k=3).fit(train)
+    elif kind == "context":
+        from rcnf_gym.detectors.context import ContextKNNDetector
+
+        det = ContextKNNDetector(window=WINDOW, short_window=3, k=3).fit(train)
     elif kind == "per_task":
         right = KNNDetector(k=3).fit(only(train, "task_right"))
         right.calibrate(only(s1, "task_right"), only(s2, "task_right"))

@@ -50,7 +50,7 @@ from rcnf_gym.eval.live.envs import (
 )
 from rcnf_gym.eval.live.episodes import LiveEpisode
 from rcnf_gym.eval.live.parallel import live_task, run_live, scored_episodes
-from rcnf_gym.monitoring import detector_window
+from rcnf_gym.monitoring import detector_warmup
 
 if TYPE_CHECKING:
     from rcnf_gym.eval.backends import Backend
@@ -144,7 +144,7 @@ def evaluate_live(
         wrong_task_factory=wrong_task_factory,
         unverified=unverified,
     )
-    warmups = {name: detector_window(d) - 1 for name, d in detectors.items()}
+    warmups = {name: detector_warmup(d) for name, d in detectors.items()}
     ablations = [name for name, d in detectors.items() if is_rcnf(d)]
     results = write_evaluation(scored, warmups, out_dir, ablations, split=split, benchmark=benchmark)
     path = Path(out_dir) / "live_episodes.json"
