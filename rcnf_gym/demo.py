@@ -115,5 +115,6 @@ def run_demo(
     eval_dir = out / ("eval" if suite == "paper" else f"eval_{suite}")
     results = evaluate(bench, detectors, eval_dir, progress=progress)
     print((eval_dir / "results.md").read_text())
-    print(f"score curves: {eval_dir / 'score_curves_rcnf.png'}; done in {time.perf_counter() - start:.0f} s")
+    curves = ", ".join(str(eval_dir / f"score_curves_{Path(d).name}.png") for d in detectors)
+    print(f"score curves: {curves}; done in {time.perf_counter() - start:.0f} s")
     return results
