@@ -161,15 +161,15 @@ def add_tasks_argument(p: argparse.ArgumentParser) -> None:
 def task_names(spec: str | None) -> list[str] | None:
     """The task names of a ``--tasks`` value (``None``: every task in the file).
 
-    >>> [name.split("_")[0] for name in task_names("5,2")]
-    ['STUDY', 'KITCHEN']
+    >>> [name.split("_")[0] for name in task_names("5,2")], task_names("fetch")
+    (['STUDY', 'KITCHEN'], ['FetchPickAndPlace'])
     """
     if spec is None:
         return None
     from rcnf_gym.cli.common import tasks_of
-    from rcnf_gym.envs.tasks import ALL_TASKS
+    from rcnf_gym.envs.tasks import task_by_index
 
-    return [ALL_TASKS[i].name for i in tasks_of(spec)]
+    return [task_by_index(i).name for i in tasks_of(spec)]
 
 
 # ----------------------------------------------------------------------------- train
