@@ -272,11 +272,12 @@ def _calibrate(step: Step, log: Callable[[str], None]) -> None:
     s = step.settings
     det = load(checkpoint_path(s["detector"]))
     if step.stage == "reference":
-        from rcnf_gym.detectors.state_reference import StateReferencedDetector
+        from rcnf_gym.detectors.state_reference import StateReferencedDetector, check_neighbours
 
         det = StateReferencedDetector(det, k=s["k"], reach=s["reach"])
         tasks = getattr(det.base, "tasks", None)
         splits = open_splits(s["data"], det.window, s["stride"], tasks, pad_start=True)
+        check_neighbours([s["k"]], splits, s["split_calibration"], s["data"])
     else:
         splits = open_splits(
             s["data"],

@@ -296,3 +296,15 @@ def test_a_per_task_step_trains_in_lanes_then_joins_and_a_partial_run_is_not_don
         member.unlink()
     run_experiment("lanes.toml", dry_run=True, log=lines.append)
     assert "[1/1] train.pt  to run: 1 tasks are not trained yet" in lines[1]
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_reference_k_beyond_the_reference_windows_is_refused_as_on_the_command_line(workdir):
+    from rcnf_gym.errors import BadValueError
+
+    Path("tiny.toml").write_text(EXPERIMENT.format(k=3).replace("k = 2", "k = 100000"))
+    with pytest.raises(
+        BadValueError, match="--k: got 100000, expected at most .* reference windows of a task"
+    ):
+        run_experiment("tiny.toml", progress=False, log=lambda s: None)
+    assert not Path("runs/chosen_ref").exists()
