@@ -105,7 +105,9 @@ def add_settings_arguments(p: argparse.ArgumentParser) -> None:
         group = groups[kinds[0]] if len(kinds) == 1 else shared
         where = "" if len(kinds) == 1 else f" ({', '.join(kinds)})"
         flag = "--" + name.replace("_", "-")
-        text = f"{FIELD_HELP.get(name, name)}{where} (default: {_show(default)})"
+        others = [f"{k}: {_show(KIND_FIELDS[k][name])}" for k in kinds if KIND_FIELDS[k][name] != default]
+        shown = "; ".join([_show(default), *others])  # a kind whose default differs says its own
+        text = f"{FIELD_HELP.get(name, name)}{where} (default: {shown})"
         if isinstance(default, bool):
             group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=text)
         elif isinstance(default, tuple):
