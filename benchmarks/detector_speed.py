@@ -9,9 +9,18 @@ Throughput is windows/s scored at batch 64. Memory and training are measured in 
 model: peak resident memory after scoring, then training throughput (forward, backward and Adam step
 at batch 256, 2 threads) and the peak memory with it. The goal is <= 5 ms a window at batch 1 on one core.
 
-    python benchmarks/detector_speed.py [--models full no_robot_state] [--calls 300]
+``--paths`` compares instead the ways a window can be scored, in one process and on one core: RC-NF at
+width 32 and 64 by its TorchScript-traced training form (the small-batch path before the inference
+form), the TorchScript-traced inference form (:mod:`rcnf_gym.detectors.rcnf.inference`), ONNX Runtime
+with its fused operators (what ``detector.score`` uses for small batches where it is installed, and
+an exported file), ONNX Runtime on the portable export and the eager training form; FailDetect by
+PyTorch and by ONNX Runtime. Each is timed through the scoring call a monitor makes (input checks and
+normalisation included) at batch 1 (CPU time per call) and at batch 256 (wall time per window).
 
-Writes benchmarks/results/detector_speed.{json,md}.
+    python benchmarks/detector_speed.py [--models full no_robot_state] [--calls 300]
+    python benchmarks/detector_speed.py --paths [--calls 300]
+
+Writes benchmarks/results/detector_speed.{json,md} (``--paths``: detector_speed_paths.{json,md}).
 """
 
 from __future__ import annotations
@@ -49,7 +58,7 @@ def _batch(rng: np.random.Generator, b: int, window: int = 12, points: int = 64)
     }
 
 
-def _detector(name: str, jit: bool = True):
+def _detector(name: str, jit: bool = True, hidden: int = 32):
     """An untrained detector for 10 tasks, its ActNorms data-initialised."""
     import torch
 
@@ -58,7 +67,7 @@ def _detector(name: str, jit: bool = True):
     from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
     from rcnf_gym.detectors.rcnf.inputs import StateNorm
 
-    cfg = RCNFConfig.ablation(name)
+    cfg = RCNFConfig.ablation(name, hidden=hidden)
     det = RCNFDetector(cfg, jit=jit).build(TaskVocabulary.build(TASKS, dim=cfg.window), StateNorm.identity())
     with torch.no_grad():
         det.model.train()(*det.inputs(_batch(np.random.default_rng(1), 64)))
@@ -114,6 +123,109 @@ def latency_rows(models: list[str], calls: int) -> list[dict]:
         rows[name]["b1_cpu_ms_1t"] = float(np.median(cpu[name])) * 1e3
         rows[name]["b1_eager_cpu_ms_1t"] = float(np.median(cpu_eager[name])) * 1e3
     return [rows[name] for name in models]
+
+
+def _path_scorers(hidden: int) -> dict:
+    """``path name -> (score(batch), detector)`` for an RC-NF of width ``hidden``."""
+    import torch
+
+    from rcnf_gym.detectors.base import from_bytes
+    from rcnf_gym.detectors.export import export_bytes
+    from rcnf_gym.detectors.rcnf.detector import NegLogLikelihood
+    from rcnf_gym.detectors.rcnf.inference import fold
+
+    det = _detector("full", hidden=hidden)
+    training_traced = det._trace(NegLogLikelihood(det.model.eval()))
+    inference_traced = det._trace(fold(det.model))
+    eager = NegLogLikelihood(det.model)
+
+    def through(module):
+        def score(batch):
+            with torch.inference_mode():
+                return module(*det.inputs(batch)).double().numpy()
+
+        return score
+
+    return {
+        "TorchScript, training form": through(training_traced),
+        "TorchScript, inference form": through(inference_traced),
+        "ONNX Runtime (fused operators)": from_bytes(export_bytes(det)).score,
+        "ONNX Runtime, portable export": from_bytes(export_bytes(det, portable=True)).score,
+        "eager training form (kernel)": through(eager),
+        "detector.score (the default)": det.score,
+    }
+
+
+def _faildetect_scorers() -> dict:
+    from rcnf_gym.detectors.base import from_bytes
+    from rcnf_gym.detectors.export import export_bytes
+    from rcnf_gym.detectors.faildetect.detector import FailDetectDetector
+    from rcnf_gym.detectors.faildetect.model import ObsNorm
+    from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
+
+    det = FailDetectDetector()
+    dim = 2 * det.config.num_points + 16
+    det.build(TaskVocabulary.build(TASKS, dim=det.config.window), ObsNorm(np.zeros(dim), np.ones(dim)))
+    return {"PyTorch": det.score, "ONNX Runtime": from_bytes(export_bytes(det)).score}
+
+
+def path_rows(calls: int) -> list[dict]:
+    """Batch-1 CPU time and batch-256 wall time of every scoring path (one thread), interleaved."""
+    import torch
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    one, big = _batch(rng, 1), _batch(rng, 256)
+    models = {("RC-NF, width 32", k): f for k, f in _path_scorers(32).items()}
+    models |= {("RC-NF, width 64", k): f for k, f in _path_scorers(64).items()}
+    models |= {("FailDetect", k): f for k, f in _faildetect_scorers().items()}
+    fns = {key: (lambda f=f: f(one)) for key, f in models.items()}
+    cpu = interleaved(fns, calls, clock=time.thread_time)
+    wall = interleaved(fns, calls)
+    print("timed batch 1", file=sys.stderr, flush=True)
+    big_fns = {key: (lambda f=f: f(big)) for key, f in models.items()}
+    thr = interleaved(big_fns, 6, rounds=3)
+    print("timed batch 256", file=sys.stderr, flush=True)
+    reference = {
+        m: models[(m, "eager training form (kernel)" if m != "FailDetect" else "PyTorch")](big)
+        for m, _ in models
+    }
+    rows = []
+    for key, f in models.items():
+        scores = f(big)
+        ref = reference[key[0]]
+        rows.append(
+            {
+                "model": key[0],
+                "path": key[1],
+                "b1_cpu_ms": float(np.median(cpu[key])) * 1e3,
+                "b1_ms": float(np.median(wall[key])) * 1e3,
+                "b256_ms_per_window": float(np.median(thr[key])) * 1e3 / 256,
+                "max_abs_diff": float(np.abs(scores - ref).max()),
+            }
+        )
+    return rows
+
+
+def paths_markdown(rows: list[dict], meta: dict) -> str:
+    lines = [
+        f"Scoring paths on {meta['cpu']} ({meta['cores']} cores), one thread, torch {meta['torch']}, "
+        f"onnxruntime {meta['onnxruntime']}; load average {meta['load_before']} before and "
+        f"{meta['load_after']} after. Batch 1: median of {meta['calls']} calls; batch 256: median of 6. "
+        "Untrained models (ActNorms initialised on random windows), random windows.",
+        "",
+    ]
+    base = {r["model"]: r for r in rows if r["path"] in ("TorchScript, training form", "PyTorch")}
+    columns = {
+        "model": lambda r: r["model"],
+        "path": lambda r: r["path"],
+        "batch 1, CPU ms": lambda r: f"{r['b1_cpu_ms']:.2f}",
+        "vs first row": lambda r: f"{r['b1_cpu_ms'] / base[r['model']]['b1_cpu_ms']:.2f}x",
+        "batch 1, wall ms": lambda r: f"{r['b1_ms']:.2f}",
+        "batch 256, ms a window": lambda r: f"{r['b256_ms_per_window']:.3f}",
+        "max score difference": lambda r: f"{r['max_abs_diff']:.1e}",
+    }
+    return "\n".join(lines + markdown_table(columns, rows)) + "\n"
 
 
 def memory_row(name: str) -> dict:
@@ -186,6 +298,7 @@ def main() -> None:
     )
     parser.add_argument("--models", nargs="*", default=ABLATIONS, choices=ABLATIONS)
     parser.add_argument("--calls", type=int, default=300, help="batch-1 calls per model and measurement")
+    parser.add_argument("--paths", action="store_true", help="compare the scoring paths instead")
     parser.add_argument("--memory", choices=ABLATIONS, help=argparse.SUPPRESS)  # child process mode
     args = parser.parse_args()
     if args.memory:
@@ -195,6 +308,18 @@ def main() -> None:
 
     meta = {"cpu": _cpu_name(), "cores": os.cpu_count(), "torch": torch.__version__, "calls": args.calls}
     meta["load_before"] = round(os.getloadavg()[0], 2)
+    if args.paths:
+        import onnxruntime
+
+        meta["onnxruntime"] = onnxruntime.__version__
+        rows = path_rows(args.calls)
+        meta["load_after"] = round(os.getloadavg()[0], 2)
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / "detector_speed_paths.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+        table = paths_markdown(rows, meta)
+        (OUT / "detector_speed_paths.md").write_text(table)
+        print(table)
+        return
     rows = latency_rows(args.models, args.calls)
     for row in rows:
         cmd = [sys.executable, __file__, "--memory", row["model"]]

@@ -5,7 +5,8 @@ extra                  brings                      needed by
 =====================  ==========================  =====================================
 ``sb3``                stable-baselines3           :mod:`rcnf_gym.wrappers.sb3` (``SB3RCNFMonitor``, ...)
 ``ray``                Ray                         ``evaluate --backend ray`` (:class:`~rcnf_gym.eval.backends.RayBackend`)
-``test``               pytest, ruff, and both      the test suite
+``deploy``             ONNX Runtime, onnx          ``rcnf-gym export``, exported detectors (:mod:`~rcnf_gym.detectors.onnx_detector`)
+``test``               pytest, ruff, and all three the test suite
 =====================  ==========================  =====================================
 
 >>> require("json", extra="sb3").__name__
@@ -23,7 +24,7 @@ from types import ModuleType
 
 from rcnf_gym.errors import UserError
 
-EXTRAS: dict[str, str] = {"sb3": "stable-baselines3", "ray": "Ray"}
+EXTRAS: dict[str, str] = {"sb3": "stable-baselines3", "ray": "Ray", "deploy": "ONNX Runtime"}
 """Each optional extra and the distribution it brings (``pyproject.toml``'s ``optional-dependencies``)."""
 
 

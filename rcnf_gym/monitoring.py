@@ -21,14 +21,16 @@ evaluations and the window datasets that detectors train and calibrate on.
   one batched call that scores the episodes due (``score_every``).
 
 Scores depend on where an episode is scored only through the batch a window is scored in, and
-only to float32 rounding (:func:`score_rtol`): RC-NF scores batches of fewer than ``EAGER_BATCH``
-(32) windows with a traced flow and larger ones, on a CPU, with the eager flow; both agree with
-scoring one window at a time to a relative :data:`SCORE_RTOL` = 1e-6 (measured on a CPU at
-batches 2 to 256: at most 3.7e-7 for a default-size model, 2.5e-7 for the tests' tiny one).
-FailDetect's float32 U-Net agrees to :data:`FAILDETECT_SCORE_RTOL` = 1e-4 (measured: 2.2e-7 at the
-default size, up to 1.6e-5 for the tests' tiny model, whose squared-norm score cancels more);
-the NumPy baselines (Mahalanobis, kNN) to about 1e-14. Thresholds and verdicts come from those
-scores through the same code everywhere (``tests/monitoring`` checks all of it).
+only to float32 rounding (:func:`score_rtol`). RC-NF scores batches of fewer than ``EAGER_BATCH``
+(32) windows with its inference form (through ONNX Runtime where installed, else TorchScript) and
+larger ones, on a CPU, with the eager training form: the two round differently, and agree to a
+relative :data:`NETWORK_SCORE_RTOL` = 1e-4 (measured: at most 1.1e-6 on the tests' tiny model;
+3.1e-5, or 7.5e-5 absolute, on 400 validation windows of the LIBERO-10 RC-NF, whose float32
+scores are themselves about 5e-4 from float64's). FailDetect's
+float32 U-Net agrees to the same 1e-4 (measured: 2.2e-7 at the default size, up to 1.6e-5 for
+the tests' tiny model, whose squared-norm score cancels more); the NumPy baselines (Mahalanobis,
+kNN) to :data:`SCORE_RTOL` (about 1e-14 measured). Thresholds and verdicts come from those scores
+through the same code everywhere (``tests/monitoring`` checks all of it).
 
 >>> window_frames([0, 1, 5], 3).tolist()
 [[0, 0, 0], [0, 0, 1], [3, 4, 5]]
@@ -49,12 +51,17 @@ import numpy as np
 from rcnf_gym.errors import BadValueError, IncompatibleEnvError
 
 SCORE_RTOL = 1e-6
-"""Relative tolerance within which one window's score agrees across batch sizes: RC-NF (its traced
-small-batch path against its eager large-batch path, measured at most 3.7e-7) and the NumPy
-baselines (at most about 1e-14)."""
+"""Relative tolerance within which one window's score agrees across batch sizes: the NumPy
+detectors (at most about 1e-14 measured)."""
 
-FAILDETECT_SCORE_RTOL = 1e-4
-"""The same for FailDetect (float32 U-Net; measured at most 1.6e-5)."""
+NETWORK_SCORE_RTOL = 1e-4
+"""The same for the float32 networks: RC-NF (its inference form at small batches against its eager
+training form at large ones) and FailDetect's U-Net."""
+
+FAILDETECT_SCORE_RTOL = NETWORK_SCORE_RTOL
+""":data:`NETWORK_SCORE_RTOL`, under the name it had when FailDetect was the only network with it."""
+
+NETWORK_KINDS = ("rcnf", "faildetect")
 
 FRAME_KEYS = ("points", "robot_state")
 """What a monitor reads off each observation."""
@@ -170,8 +177,8 @@ def detector_warmup(detector: Any) -> int:
 
 def score_rtol(detector: Any) -> float:
     """The relative tolerance within which ``detector`` scores a window the same in any batch:
-    :data:`FAILDETECT_SCORE_RTOL` if FailDetect scores (itself, a member, or the base), else
-    :data:`SCORE_RTOL`.
+    :data:`NETWORK_SCORE_RTOL` if a network scores (RC-NF or FailDetect: itself, a member, or the
+    base), else :data:`SCORE_RTOL`.
 
     >>> class Knn:
     ...     kind = "knn"
@@ -179,10 +186,10 @@ def score_rtol(detector: Any) -> float:
     1e-06
     """
     parts = [detector, getattr(detector, "base", None), *getattr(detector, "members", {}).values()]
-    if any(getattr(p, "kind", None) == "faildetect" for p in parts if p is not None):
-        return FAILDETECT_SCORE_RTOL
+    if any(getattr(p, "kind", None) in NETWORK_KINDS for p in parts if p is not None):
+        return NETWORK_SCORE_RTOL
     if any(p is not detector and p is not None and score_rtol(p) > SCORE_RTOL for p in parts):
-        return FAILDETECT_SCORE_RTOL
+        return NETWORK_SCORE_RTOL
     return SCORE_RTOL
 
 

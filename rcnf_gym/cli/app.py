@@ -18,7 +18,8 @@ before wrote:
   collect -> build-benchmark -> train -> calibrate / reference / combine -> evaluate
   (demos)    (benchmark file)   (runs/KIND/model.pt)                        (tables, plots)
 
-`rcnf-gym demo` runs all of it, small; `rcnf-gym run FILE.toml` runs an experiment file. Bad input
+`rcnf-gym demo` runs all of it, small; `rcnf-gym run FILE.toml` runs an experiment file; `export`
+deploys a detector as one ONNX file. Bad input
 ends with one line `rcnf-gym: error: ...` and exit status 2; Ctrl-C with status 130, keeping
 finished work (run the command again to go on).
 """
@@ -32,7 +33,7 @@ INTERRUPTED = 130
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``rcnf-gym`` parser: the subcommands in pipeline order, then the tools."""
-    from rcnf_gym.cli import data, demo, diagnose, evaluate, experiments, train
+    from rcnf_gym.cli import data, demo, diagnose, evaluate, experiments, export, train
 
     parser = Parser(prog=PROG, description=OVERVIEW, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     diagnose.add_diagnose_parser(sub)
     demo.add_demo_parser(sub)
     experiments.add_run_parser(sub)
+    export.add_export_parser(sub)
     data.add_stats_parser(sub)
     data.add_show_episode_parser(sub)
     data.add_rollout_parser(sub)

@@ -15,9 +15,9 @@ import abc
 import importlib
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, BinaryIO, ClassVar
 
 import numpy as np
 
@@ -56,16 +56,15 @@ def detector_class(kind: str) -> type[Detector]:
     return getattr(importlib.import_module(module), name)
 
 
-def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
-    """``torch.save`` to a temporary file beside ``path``, then ``os.replace``: readers never see half a file."""
-    import torch
-
+def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], Any]) -> Path:
+    """``write(file)`` into a temporary file beside ``path``, then ``os.replace``: readers never see
+    half a file, and a failed write leaves what was there."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
@@ -74,6 +73,13 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
+    """``torch.save`` to a temporary file beside ``path``, then ``os.replace`` (:func:`atomic_write`)."""
+    import torch
+
+    return atomic_write(path, lambda f: torch.save(obj, f))
 
 
 def read_checkpoint(path: str | os.PathLike, kind: str | None = None) -> dict[str, Any]:
@@ -115,6 +121,18 @@ def checked_checkpoint(ckpt: Any, where: str, kind: str | None = None) -> dict[s
     return dict(ckpt)
 
 
+def stored_thresholds(path: str | os.PathLike) -> dict[str, float]:
+    """The thresholds a detector file holds (a checkpoint, or an exported ``.onnx``), without
+    building the detector: ``{}`` if it is not calibrated."""
+    if Path(path).suffix == ".onnx":
+        from rcnf_gym.detectors.onnx_detector import read_metadata
+
+        thresholds = read_metadata(path).get("thresholds")
+    else:
+        thresholds = read_checkpoint(path).get("thresholds")
+    return {str(k): float(v) for k, v in (thresholds or {}).items()}
+
+
 def calibration_mode(level: str, pooled: bool | None) -> bool:
     """Check ``calibrate``'s ``level``; ``pooled`` with its default (``None``: pooled).
 
@@ -129,11 +147,18 @@ def calibration_mode(level: str, pooled: bool | None) -> bool:
 def load(path: str | os.PathLike) -> Detector:
     """Load any detector checkpoint, dispatching on its ``kind``.
 
+    A ``.onnx`` file written by ``rcnf-gym export`` loads as an
+    :class:`~rcnf_gym.detectors.onnx_detector.ONNXDetector` (scored by ONNX Runtime).
+
     >>> load("no/such/model.pt")
     Traceback (most recent call last):
     ...
     FileNotFoundError: no detector checkpoint at 'no/such/model.pt'
     """
+    if Path(path).suffix == ".onnx":
+        from rcnf_gym.detectors.onnx_detector import load_onnx
+
+        return load_onnx(path)
     ckpt = read_checkpoint(path)
     return detector_class(ckpt["kind"]).from_checkpoint(ckpt)
 
@@ -143,6 +168,10 @@ def from_bytes(data: bytes) -> Detector:
     ``model.pt``), checked as :func:`read_checkpoint` checks a file."""
     import io
 
+    from rcnf_gym.detectors.onnx_detector import from_onnx_bytes, is_onnx_bytes
+
+    if is_onnx_bytes(data):
+        return from_onnx_bytes(data)
     import torch
 
     try:

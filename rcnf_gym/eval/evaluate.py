@@ -29,9 +29,9 @@ BOOK_TASK_NAME = "STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_back_compart
 
 
 def checkpoint_path(path: str | Path) -> Path:
-    """A run directory means its ``model.pt``; a file is taken as it is."""
+    """A run directory means its ``model.pt``; a file (``.pt``, or an exported ``.onnx``) is taken as it is."""
     path = Path(path)
-    return path / "model.pt" if path.suffix != ".pt" else path
+    return path / "model.pt" if path.suffix not in (".pt", ".onnx") else path
 
 
 def detector_name(path: str | Path) -> str:
@@ -147,15 +147,17 @@ def benchmark_tasks(
 def check_detectors(paths: Sequence[str | Path], calibrated: bool = True) -> list[str]:
     """Check before any scoring that each detector exists, is a readable checkpoint and (with
     ``calibrated``) has thresholds, and that their names are distinct; returns the names."""
-    from rcnf_gym.detectors.base import read_checkpoint
+    from rcnf_gym.detectors.base import stored_thresholds
     from rcnf_gym.errors import MissingFileError, NotCalibratedError
 
     names = detector_names(paths)
     for path in paths:
         ckpt = checkpoint_path(path)
         if not ckpt.is_file():
-            raise MissingFileError(ckpt, "a trained detector: a run folder with model.pt, or a .pt file")
-        if calibrated and not read_checkpoint(ckpt).get("thresholds"):
+            raise MissingFileError(
+                ckpt, "a trained detector: a run folder with model.pt, a .pt file or an exported .onnx"
+            )
+        if calibrated and not stored_thresholds(ckpt):
             raise NotCalibratedError(ckpt, f"run `rcnf-gym calibrate --detector {path} --data DEMOS.h5`")
     return names
 

@@ -1,10 +1,11 @@
 """How much one window's score depends on the batch it is scored in.
 
-RC-NF scores batches under ``EAGER_BATCH`` windows with its traced flow (what a monitor scores:
-one window per env) and larger ones, on a CPU, with the eager flow and its fused per-point kernel
-(evaluation, calibration). The two agree to float32 rounding, not bit for bit: relative
-differences stay below :data:`~rcnf_gym.monitoring.SCORE_RTOL` (1e-6). FailDetect's float32 network
-agrees to :data:`~rcnf_gym.monitoring.FAILDETECT_SCORE_RTOL` (1e-4), the NumPy baselines to 1e-12.
+RC-NF scores batches under ``EAGER_BATCH`` windows with its inference form (what a monitor scores:
+one window per env; ONNX Runtime where installed, else TorchScript) and larger ones, on a CPU, with
+the eager flow and its fused per-point kernel (evaluation, calibration). The two agree to float32
+rounding, not bit for bit: relative differences stay below
+:data:`~rcnf_gym.monitoring.NETWORK_SCORE_RTOL` (1e-4), as FailDetect's float32 network does; the
+NumPy baselines agree to 1e-12.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from monitoring_contract import KINDS, toy_windows
 
-from rcnf_gym.monitoring import FAILDETECT_SCORE_RTOL, SCORE_RTOL, score_rtol
+from rcnf_gym.monitoring import NETWORK_SCORE_RTOL, SCORE_RTOL, score_rtol
 
 
 @pytest.fixture(scope="module")
@@ -21,16 +22,17 @@ def windows():
     return toy_windows(1, 7, 300)  # 2 episodes of 40 frames: 80 windows
 
 
-def test_rcnf_scores_agree_across_the_traced_and_eager_paths_to_the_stated_tolerance(detectors, windows):
+def test_rcnf_scores_agree_across_the_inference_and_eager_paths_to_the_stated_tolerance(detectors, windows):
     from rcnf_gym.detectors.rcnf.detector import EAGER_BATCH
 
     detector = detectors["rcnf"]
     n = EAGER_BATCH + 5  # 37 windows: one eager call
     together = detector.score(windows.get_batch(np.arange(n)))
     one_by_one = np.array([detector.score(windows.get_batch([i]))[0] for i in range(n)])
-    np.testing.assert_allclose(together, one_by_one, rtol=SCORE_RTOL, atol=0)
+    np.testing.assert_allclose(together, one_by_one, rtol=NETWORK_SCORE_RTOL, atol=0)
     relative = np.abs(together - one_by_one) / np.abs(one_by_one)
-    assert relative.max() < SCORE_RTOL
+    assert relative.max() < NETWORK_SCORE_RTOL
+    assert not np.array_equal(together, one_by_one) or detector.active_backend == "eager"
 
 
 @pytest.mark.parametrize("kind", KINDS)
@@ -44,6 +46,6 @@ def test_every_detector_scores_a_window_alike_in_any_batch(kind, batch, detector
             for s in range(0, len(windows), batch)
         ]
     )
-    expected = {"rcnf": SCORE_RTOL, "faildetect": FAILDETECT_SCORE_RTOL}.get(kind, 1e-12)
+    expected = NETWORK_SCORE_RTOL if detector.kind in ("rcnf", "faildetect") else 1e-12
     np.testing.assert_allclose(together, one_by_one, rtol=expected, atol=0)
     assert score_rtol(detector) == max(expected, SCORE_RTOL)

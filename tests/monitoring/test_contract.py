@@ -194,11 +194,12 @@ def test_every_monitor_and_evaluation_gives_the_same_scores_thresholds_and_verdi
             np.testing.assert_allclose(scores[which], ref["anomaly_score"], rtol=rtol, err_msg=name)
 
     # the test means something: the anomalous episode alarms, and no score sits so close to its
-    # threshold that the tolerance could flip a verdict
+    # threshold that the tolerance could flip a verdict (twice the tolerance: the paths' measured
+    # differences are a hundredth of it)
     assert reference[0]["anomaly_detected"].any() or kind == "faildetect"
     for ref in reference:
         margin = np.abs(ref["anomaly_score"] - ref["anomaly_threshold"])
-        assert (margin > 10 * rtol * np.abs(ref["anomaly_threshold"])).all()
+        assert (margin > 2 * rtol * np.abs(ref["anomaly_threshold"])).all()
 
 
 def test_sb3_monitor_takes_faildetects_band_level_at_each_frame(detectors, episodes, replay):

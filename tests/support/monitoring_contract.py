@@ -9,7 +9,17 @@ import numpy as np
 WINDOW, NUM_POINTS, LENGTH = 6, 8, 40
 TASKS = {"task_right": 0.0, "task_up": np.pi / 2}
 PROMPTS = {"task_right": "move the objects right", "task_up": "move the objects up"}
-KINDS = ("rcnf", "faildetect", "mahalanobis", "knn", "context", "per_task", "state_referenced")
+KINDS = (
+    "rcnf",
+    "faildetect",
+    "mahalanobis",
+    "knn",
+    "context",
+    "per_task",
+    "state_referenced",
+    "onnx_rcnf",  # exported (rcnf-gym export) and scored by ONNX Runtime
+    "onnx_faildetect",
+)
 
 
 def toy_episode(
@@ -68,6 +78,11 @@ def build(kind: str, train, s1, s2):
     from rcnf_gym.detectors.rcnf.detector import RCNFDetector
     from rcnf_gym.detectors.state_reference import StateReferencedDetector
 
+    if kind.startswith("onnx_"):  # the detector of that kind, exported and read back
+        from rcnf_gym.detectors.base import from_bytes
+        from rcnf_gym.detectors.export import export_bytes
+
+        return from_bytes(export_bytes(build(kind.removeprefix("onnx_"), train, s1, s2)))
     if kind == "rcnf":
         det = RCNFDetector(window=WINDOW, num_points=NUM_POINTS, flow_steps=2, hidden=16, heads=2)
         det.fit(train, epochs=2, batch_size=64, progress=False)

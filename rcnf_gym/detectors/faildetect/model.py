@@ -116,5 +116,5 @@ class LogpZO(nn.Module):
 
     def forward(self, x: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
         """The logpZO score ``||O + v(O, 0)||^2`` per window, ``(B,)``."""
-        z = x + self.velocity(x, torch.zeros(len(x), dtype=torch.long, device=x.device), task)
+        z = x + self.velocity(x, torch.zeros_like(task), task)  # step 0 (zeros_like: traces batch-free)
         return z[:, : self.cfg.window].pow(2).sum(dim=(1, 2))

@@ -2,11 +2,13 @@
 
 The score of a window is its negative log-likelihood under the flow, in nats per number
 (``-log p(x | s, tau) / (T * N * 2)``): one float per window, higher = more anomalous, comparable
-across window and point-set sizes. Small batches are scored by a TorchScript-traced, frozen copy of
-the flow (about 2x faster at batch 1 on a CPU than eager PyTorch; same numbers to float32
-rounding); from ``EAGER_BATCH`` windows on, on a CPU, by the eager flow, whose per-point layer then
-runs as a fused kernel or in cache-sized chunks (:mod:`~rcnf_gym.detectors.rcnf.point_pool`; more
-than twice as fast at batch 256, ``benchmarks/score_speed.py``).
+across window and point-set sizes. Small batches (a monitor's case) are scored by the flow's
+inference form (:mod:`~rcnf_gym.detectors.rcnf.inference`): through ONNX Runtime where it is
+installed (the ``deploy`` extra; about 3x faster at batch 1 on a CPU than the traced training
+form), else TorchScript-traced and frozen (``backend`` chooses). From ``EAGER_BATCH`` windows on, on
+a CPU, the eager flow scores, whose per-point layer then runs as a fused kernel or in cache-sized
+chunks (:mod:`~rcnf_gym.detectors.rcnf.point_pool`; the fastest path there,
+``benchmarks/detector_speed.py``). All paths give the same scores to float32 rounding.
 
 >>> import numpy as np
 >>> from rcnf_gym.data.windows import ArrayWindowDataset
@@ -36,6 +38,17 @@ from rcnf_gym.detectors.rcnf.inputs import StateNorm, prepare
 EAGER_BATCH = 32
 """Batches of at least this many windows are scored eagerly on a CPU (chunked per-point layer)."""
 
+BACKENDS = ("auto", "onnxruntime", "torchscript", "eager")
+"""How small batches are scored: ``auto`` (ONNX Runtime where installed, else TorchScript), the
+inference form through ``onnxruntime`` or ``torchscript``, or the ``eager`` training form."""
+
+
+def onnxruntime_available() -> bool:
+    """Whether ONNX Runtime (and ``onnx``, to export with) can be imported."""
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in ("onnxruntime", "onnx"))
+
 
 class NegLogLikelihood(torch.nn.Module):
     """A window batch's negative log-likelihood under ``flow``: the module the scorer traces."""
@@ -52,19 +65,29 @@ class RCNFDetector(Detector):
     """Robot-conditioned normalizing flow detector (paper Sec. 3).
 
     Build with an :class:`RCNFConfig` or its fields as keywords (``RCNFDetector(hidden=64)``), then
-    :meth:`fit` on normal windows; ``jit=False`` scores with the eager module instead of a traced one.
+    :meth:`fit` on normal windows. ``backend`` (one of :data:`BACKENDS`) chooses how small batches
+    are scored; ``jit=False`` is ``backend="eager"``.
     """
 
     kind = "rcnf"
 
     def __init__(
-        self, config: RCNFConfig | None = None, *, device: str = "cpu", jit: bool = True, **config_kw: Any
+        self,
+        config: RCNFConfig | None = None,
+        *,
+        device: str = "cpu",
+        jit: bool = True,
+        backend: str | None = None,
+        **config_kw: Any,
     ) -> None:
         super().__init__()
         config = config or RCNFConfig()
         self.config = config.replace(**config_kw) if config_kw else config
         self.device = torch.device(device)
-        self.jit = jit
+        backend = backend or ("auto" if jit else "eager")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend={backend!r}; expected one of {BACKENDS}")
+        self.backend = backend
         self.model: RCNF | None = None
         self.vocab: TaskVocabulary | None = None
         self.norm: StateNorm | None = None
@@ -84,8 +107,13 @@ class RCNFDetector(Detector):
         return self
 
     def invalidate(self) -> None:
-        """Drop the traced scorer (call after changing the weights in place)."""
+        """Drop the small-batch scorer (call after changing the weights in place)."""
         self._scorer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_scorer"] = None  # an ONNX Runtime session or a traced module: rebuilt on first use
+        return state
 
     def _require(self) -> tuple[RCNF, TaskVocabulary, StateNorm]:
         if self.model is None or self.vocab is None or self.norm is None:
@@ -121,21 +149,46 @@ class RCNFDetector(Detector):
             nll = self.scorer(len(x))(x, s, tau)
         return nll.to("cpu", torch.float64).numpy()
 
-    def scorer(self, batch_size: int = 1) -> torch.nn.Module:
-        """The module that maps ``(x, s, tau)`` to scores for a batch of ``batch_size`` windows: traced
-        and frozen when ``jit`` (built once), except for large batches on a CPU (see ``EAGER_BATCH``)."""
+    def scorer(self, batch_size: int = 1) -> Any:
+        """What maps ``(x, s, tau)`` to scores for a batch of ``batch_size`` windows (built once):
+        the inference form through ONNX Runtime or TorchScript (see ``backend``), except for large
+        batches on a CPU (see ``EAGER_BATCH``), which the eager flow scores."""
         model, _, _ = self._require()
         if model.training:  # (model.eval() walks every submodule: ~1 ms, so only when needed)
             model.eval()
         if batch_size >= EAGER_BATCH and self.device.type == "cpu":
             return NegLogLikelihood(model)
         if self._scorer is None:
-            self._scorer = NegLogLikelihood(model)
-            if self.jit:
-                self._scorer = self._trace(self._scorer) or self._scorer
+            self._scorer = self._small_batch_scorer(model)
         return self._scorer
 
-    def _trace(self, module: torch.nn.Module) -> torch.nn.Module | None:
+    @property
+    def active_backend(self) -> str:
+        """The backend ``auto`` resolves to here: ``onnxruntime`` on a CPU where it is installed,
+        else ``torchscript``; a chosen backend as it is (``onnxruntime`` only on a CPU)."""
+        if self.backend == "auto":
+            usable = self.device.type == "cpu" and onnxruntime_available()
+            return "onnxruntime" if usable else "torchscript"
+        return self.backend
+
+    def _small_batch_scorer(self, model: RCNF) -> Any:
+        from rcnf_gym.detectors.rcnf.inference import fold
+
+        backend = self.active_backend
+        if backend == "eager":
+            return NegLogLikelihood(model)
+        folded = fold(model)
+        if backend == "onnxruntime":
+            if self.device.type != "cpu":
+                raise ValueError(
+                    f"backend='onnxruntime' scores on the CPU; this detector is on {self.device}"
+                )
+            from rcnf_gym.detectors.rcnf.session import SessionScorer
+
+            return SessionScorer(folded, self._example())
+        return self._trace(folded) or folded
+
+    def _example(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         cfg = self.config
         g = torch.Generator().manual_seed(0)
         example = (
@@ -143,7 +196,10 @@ class RCNFDetector(Detector):
             torch.randn(1, cfg.window, cfg.state_dim, generator=g),
             torch.randn(1, cfg.window, generator=g),
         )
-        example = tuple(t.to(self.device) for t in example)
+        return tuple(t.to(self.device) for t in example)  # type: ignore[return-value]
+
+    def _trace(self, module: torch.nn.Module) -> torch.nn.Module | None:
+        example = self._example()
         try:
             with warnings.catch_warnings(), torch.no_grad():
                 warnings.simplefilter("ignore")  # torch.jit is deprecated but still the fastest CPU path

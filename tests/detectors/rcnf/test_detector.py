@@ -38,8 +38,8 @@ def test_a_large_batch_is_scored_eagerly_in_chunks_like_single_windows(tiny_dete
         point_pool, "CHUNK_ELEMENTS", 3 * data[0]["points"].shape[1] * tiny_detector.config.hidden
     )
     n = detector.EAGER_BATCH + 5
-    assert not isinstance(tiny_detector.scorer(n), torch.jit.ScriptModule)
-    assert isinstance(tiny_detector.scorer(n - 6), torch.jit.ScriptModule)
+    assert isinstance(tiny_detector.scorer(n), detector.NegLogLikelihood)  # the eager training form
+    assert not isinstance(tiny_detector.scorer(n - 6), detector.NegLogLikelihood)  # the inference form
     together = tiny_detector.score(_batch(data, range(n)))
     one_by_one = [tiny_detector.score(_batch(data, [i]))[0] for i in range(n)]
     np.testing.assert_allclose(together, one_by_one, rtol=1e-5, atol=1e-5)
@@ -158,3 +158,27 @@ def test_without_task_embedding_the_task_does_not_matter(toy_windows):
     det.fit(ds, epochs=1, batch_size=64, progress=False)
     batch = ds.get_batch(np.arange(6))
     np.testing.assert_array_equal(det.score(batch), det.score({**batch, "task": ["task_up"] * 6}))
+
+
+def test_small_batches_score_through_onnxruntime_here_and_every_backend_agrees(tiny_detector, data):
+    import pickle
+
+    from rcnf_gym.detectors.rcnf.detector import BACKENDS, onnxruntime_available
+    from rcnf_gym.detectors.rcnf.session import SessionScorer
+    from rcnf_gym.monitoring import NETWORK_SCORE_RTOL
+
+    assert onnxruntime_available()  # the test extra installs it: the default path is tested
+    assert tiny_detector.active_backend == "onnxruntime"
+    assert isinstance(tiny_detector.scorer(1), SessionScorer)
+    batch = _batch(data, range(6))
+    reference = tiny_detector.score(batch)
+    for backend in BACKENDS:
+        other = RCNFDetector(tiny_detector.config, backend=backend)
+        other.restore(tiny_detector.checkpoint())
+        np.testing.assert_allclose(other.score(batch), reference, rtol=NETWORK_SCORE_RTOL)
+    assert RCNFDetector(backend="torchscript").active_backend == "torchscript"
+    assert RCNFDetector(jit=False).active_backend == "eager"
+    with pytest.raises(ValueError, match="backend='tensorrt'"):
+        RCNFDetector(backend="tensorrt")
+    copied = pickle.loads(pickle.dumps(tiny_detector))  # the session is not pickled, but rebuilt
+    np.testing.assert_array_equal(copied.score(batch), reference)
