@@ -114,7 +114,14 @@ def test_the_help_lists_the_pipeline_in_order_on_one_screen():
         "demo",
     ]
     assert commands[: len(pipeline)] == pipeline
-    assert commands[len(pipeline) :] == ["run", "export", "stats", "show-episode", "rollout", "train-baseline"]
+    assert commands[len(pipeline) :] == [
+        "run",
+        "export",
+        "stats",
+        "show-episode",
+        "rollout",
+        "train-baseline",
+    ]
     text = parser.format_help()
     assert "collect -> build-benchmark -> train -> calibrate / reference / combine -> evaluate" in text
     assert len(text.splitlines()) <= 40, "rcnf-gym --help should fit one screen"
