@@ -2,13 +2,16 @@
 
     python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/faildetect [--steps 200] [--score-every 1 4]
     python benchmarks/monitor_overhead.py --env fetch --detectors runs/fetch/rcnf runs/fetch/faildetect
+    python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/deploy/rcnf_onnx.onnx --torchscript
 
 The plain env and each monitored env are stepped with the same actions in alternating blocks, so
 machine noise hits them alike; the overhead is the ratio of seconds per step. The detector's own
 per-window latency (batch 1) is measured beside it. ``--score-every`` adds monitors that score only
 every k-th step (``RCNFMonitorWrapper(score_every=k)``); ``--asynchronous`` adds monitors that score
 every step in a process of their own (``RCNFMonitorWrapper(asynchronous=True)``: one step behind,
-on another core). Writes
+on another core); ``--torchscript`` adds each RC-NF checkpoint scored through TorchScript (its
+inference form traced) beside the default (ONNX Runtime where installed). A detector may be an
+exported ``.onnx`` file (``rcnf-gym export``). Writes
 benchmarks/results/monitor_overhead.{json,md} (``--env fetch``: monitor_overhead_fetch.{json,md};
 ``--name NAME``: NAME.{json,md}).
 """
@@ -45,6 +48,11 @@ def main() -> None:
         "--asynchronous", action="store_true", help="also each detector scoring in a process of its own"
     )
     parser.add_argument(
+        "--torchscript",
+        action="store_true",
+        help="also each RC-NF checkpoint with backend='torchscript' (beside the default backend)",
+    )
+    parser.add_argument(
         "--name",
         default=None,
         help="results file stem (default monitor_overhead[_fetch]), in benchmarks/results",
@@ -69,10 +77,16 @@ def main() -> None:
         ckpt = checkpoint_path(path)
         det_name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
         det = load(ckpt)
-        for k in args.score_every:
-            name = det_name if k == 1 else f"{det_name}, every {k} steps"
-            detectors[name], every[name] = det, k
-            envs[name] = RCNFMonitorWrapper(base, det, score_every=k)
+        variants = {det_name: det}
+        if args.torchscript and type(det).__name__ == "RCNFDetector":
+            traced = type(det)(det.config, backend="torchscript")
+            traced.restore(det.full_checkpoint())
+            variants[f"{det_name}, TorchScript"] = traced
+        for base_name, variant in variants.items():
+            for k in args.score_every:
+                name = base_name if k == 1 else f"{base_name}, every {k} steps"
+                detectors[name], every[name] = variant, k
+                envs[name] = RCNFMonitorWrapper(base, variant, score_every=k)
         if args.asynchronous:
             name = f"{det_name}, asynchronous"
             detectors[name], every[name] = det, 1
@@ -90,8 +104,7 @@ def main() -> None:
             env.scoring.close()
     rows = []
     for name, det in detectors.items():
-        window = envs[name].window.arrays()
-        batch = {"points": window[0][None], "robot_state": window[1][None], "task": [base.spec_task.name]}
+        batch = envs[name].core.batch([envs[name].episode])  # the last window the monitor scored
         det.score(batch)
         t0 = time.perf_counter()
         for _ in range(50):

@@ -1,9 +1,10 @@
-"""RC-NF scoring speed by batch size: the traced flow, and the eager flow with each way of the
-per-point layer (the C++ kernel, the Python chunks, the plain expression).
+"""RC-NF scoring speed by batch size: the small-batch path (the inference form through ONNX Runtime
+where it is installed, else TorchScript), and the eager flow with each way of the per-point layer
+(the C++ kernel, the Python chunks, the plain expression).
 
-``RCNFDetector.score`` uses the traced flow for batches under ``EAGER_BATCH`` windows and the eager
-one (kernel, or chunks without it) from there on (:mod:`rcnf_gym.detectors.rcnf.point_pool`); this
-measures where that crossover is and what it buys at evaluation's batch sizes. The four take turns in alternating
+``RCNFDetector.score`` uses the small-batch path for batches under ``EAGER_BATCH`` windows and the
+eager one (kernel, or chunks without it) from there on (:mod:`rcnf_gym.detectors.rcnf.point_pool`);
+this measures where that crossover is and what it buys at evaluation's batch sizes. The four take turns in alternating
 blocks of calls, so load from other processes hits them alike; read the ratios. Every way's scores
 are checked equal to the plain eager flow's.
 
@@ -64,7 +65,7 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
     from rcnf_gym.detectors.rcnf.point_pool import MODES, pooling
 
     x, s, tau = det.inputs(_windows(det, batch_size))
-    traced, eager = det.scorer(1), NegLogLikelihood(det.model.eval())
+    small, eager = det.scorer(1), NegLogLikelihood(det.model.eval())
 
     def way(mode: str):
         def run() -> torch.Tensor:
@@ -74,7 +75,7 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
         return run
 
     plain = way("plain")
-    fns = {"traced": lambda: traced(x, s, tau), **{f"eager_{m}": way(m) for m in MODES}}
+    fns = {"small": lambda: small(x, s, tau), **{f"eager_{m}": way(m) for m in MODES}}
     with torch.inference_mode():
         ref = plain()
         diffs = {k: float(((fn() - ref).abs() / ref.abs().clamp(min=1.0)).max()) for k, fn in fns.items()}
@@ -83,13 +84,13 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
     for k in fns:
         row[f"{k}_ms"] = 1e3 * per_call[k]
         row[f"{k}_max_rel_diff"] = diffs[k]
-    row["kernel_speedup_vs_traced"] = row["traced_ms"] / row["eager_kernel_ms"]
+    row["kernel_speedup_vs_small"] = row["small_ms"] / row["eager_kernel_ms"]
     row["kernel_speedup_vs_chunks"] = row["eager_chunks_ms"] / row["eager_kernel_ms"]
     row["kernel_speedup_vs_plain"] = row["eager_plain_ms"] / row["eager_kernel_ms"]
     print(
-        f"batch {batch_size}: traced {row['traced_ms']:.1f} ms, eager kernel {row['eager_kernel_ms']:.1f}, "
+        f"batch {batch_size}: small-batch path {row['small_ms']:.1f} ms, eager kernel {row['eager_kernel_ms']:.1f}, "
         f"chunks {row['eager_chunks_ms']:.1f}, plain {row['eager_plain_ms']:.1f} "
-        f"(kernel {row['kernel_speedup_vs_traced']:.2f}x traced)",
+        f"(kernel {row['kernel_speedup_vs_small']:.2f}x the small-batch path)",
         file=sys.stderr,
         flush=True,
     )
@@ -98,21 +99,21 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
 
 def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
     def used_ms(r: dict[str, Any]) -> float:
-        return r["eager_kernel_ms"] if r["batch_size"] >= meta["eager_batch"] else r["traced_ms"]
+        return r["eager_kernel_ms"] if r["batch_size"] >= meta["eager_batch"] else r["small_ms"]
 
     columns = {
         "batch": lambda r: str(r["batch_size"]),
-        "traced ms": lambda r: f"{r['traced_ms']:.1f}",
+        f"{meta['small_path']} ms": lambda r: f"{r['small_ms']:.1f}",
         "eager kernel ms": lambda r: f"{r['eager_kernel_ms']:.1f}",
         "eager chunks ms": lambda r: f"{r['eager_chunks_ms']:.1f}",
         "eager plain ms": lambda r: f"{r['eager_plain_ms']:.1f}",
-        "kernel vs traced": lambda r: f"{r['kernel_speedup_vs_traced']:.2f}x",
+        "kernel vs small-batch path": lambda r: f"{r['kernel_speedup_vs_small']:.2f}x",
         "kernel vs chunks": lambda r: f"{r['kernel_speedup_vs_chunks']:.2f}x",
         "kernel vs plain": lambda r: f"{r['kernel_speedup_vs_plain']:.2f}x",
         "windows/s (score)": lambda r: f"{1e3 * r['batch_size'] / used_ms(r):.0f}",
     }
     title = (
-        f"# RC-NF scoring: the traced flow and the eager flow's three per-point layers by batch size\n\n"
+        f"# RC-NF scoring: the small-batch path and the eager flow's three per-point layers by batch size\n\n"
         f"Model: {meta['model']} (hidden {meta['hidden']}), {meta['threads']} torch thread(s); "
         f"`EAGER_BATCH` = {meta['eager_batch']}; kernel built: {meta['kernel_built']}.\n"
     )
@@ -149,6 +150,7 @@ def main() -> None:
         "threads": args.threads,
         "eager_batch": EAGER_BATCH,
         "kernel_built": load_kernel() is not None,  # without it, "kernel" runs as the chunks
+        "small_path": det.active_backend,  # onnxruntime where installed, else torchscript
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "score_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
