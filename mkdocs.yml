@@ -26,6 +26,7 @@ nav:
       - Anomalies: anomalies.md
       - Monitoring and recovery: monitoring.md
       - Detectors: detectors.md
+      - Deployment: deployment.md
       - Data format: data.md
       - Evaluation: evaluation.md
       - Extending: extending.md
