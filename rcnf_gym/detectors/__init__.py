@@ -1,7 +1,9 @@
 """Anomaly detectors behind one interface (:class:`Detector`), their checkpoints and calibration.
 
-``rcnf_gym.detectors.load(path)`` reads any detector checkpoint; ``train_detector(kind, data, out)``
-trains, calibrates and saves one of any kind (what ``rcnf-gym train`` runs). Importing this package
+``rcnf_gym.detectors.load(path)`` reads any detector checkpoint, or an exported ``.onnx`` file
+(``export_onnx(detector, path)``, what ``rcnf-gym export`` writes: an :class:`ONNXDetector`);
+``train_detector(kind, data, out)`` trains, calibrates and saves one of any kind (what
+``rcnf-gym train`` runs). Importing this package
 does not import torch; the detector modules (e.g. ``rcnf_gym.detectors.rcnf``) load it when used.
 """
 
@@ -16,6 +18,7 @@ from rcnf_gym.detectors.base import (
 )
 
 _LAZY = {name: "training" for name in ("train_detector", "TrainOptions", "CalibrationOptions")}
+_LAZY |= {"export_onnx": "export", "ONNXDetector": "onnx_detector"}
 
 __all__ = [
     "FORMAT_VERSION",

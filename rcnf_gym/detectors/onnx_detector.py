@@ -27,6 +27,7 @@ import numpy as np
 from rcnf_gym._optional import require
 from rcnf_gym.data.windows import WindowDataset, check_batch
 from rcnf_gym.detectors.base import CheckpointError, Detector, atomic_write
+from rcnf_gym.detectors.faildetect.band_calibration import BandCalibrated
 from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
 
 METADATA_KEY = "rcnf_gym"
@@ -190,22 +191,9 @@ class ONNXDetector(Detector):
         return load_onnx(path)
 
 
-class ONNXBandDetector(ONNXDetector):
-    """An exported FailDetect detector with its functional band: :meth:`threshold_at` as FailDetect's."""
-
-    def band(self, task: str) -> Any:
-        from rcnf_gym.detectors.faildetect.band import FunctionalBand
-
-        key = self.resolve_task(task)
-        bands = self.calibration.get("bands") or {}
-        if key not in bands:
-            raise KeyError(f"no band for task {task!r}; calibrated tasks: {sorted(bands)}")
-        return FunctionalBand.from_dict(bands[key])
-
-    def threshold_at(self, task: str, t: Any) -> float | np.ndarray:
-        """The band's level at episode time step(s) ``t`` (see FailDetect's ``threshold_at``)."""
-        level = self.band(task).level(t)
-        return float(level) if np.ndim(level) == 0 else level
+class ONNXBandDetector(BandCalibrated, ONNXDetector):
+    """An exported FailDetect detector: FailDetect's functional band as its calibration
+    (``calibrate``, ``band``, ``threshold_at``), as the PyTorch detector has it."""
 
 
 def jsonable(value: Any) -> Any:
@@ -228,8 +216,7 @@ def jsonable(value: Any) -> Any:
 def from_onnx_bytes(data: bytes, where: str = "the ONNX model", threads: int = 1) -> ONNXDetector:
     """The exported detector in ``data`` (an ONNX file's content)."""
     meta = _metadata(data, where)
-    banded = meta["kind"] == "faildetect" and (meta.get("calibration") or {}).get("bands")
-    return (ONNXBandDetector if banded else ONNXDetector)(data, where, threads=threads)
+    return (ONNXBandDetector if meta["kind"] == "faildetect" else ONNXDetector)(data, where, threads=threads)
 
 
 def read_metadata(path: str | os.PathLike) -> dict[str, Any]:

@@ -84,6 +84,10 @@ def test_an_exported_faildetect_keeps_its_scores_and_its_band(make_toy_episodes,
         assert threshold_at(exported, "task_up", t) == pytest.approx(threshold_at(det, "task_up", t))
     exported.save(tmp_path / "fd.onnx")
     assert load(tmp_path / "fd.onnx").band("task_up").to_dict() == det.band("task_up").to_dict()
+    with pytest.warns(UserWarning, match="calibration values"):  # its own band, as FailDetect fits it
+        exported.calibrate(s1, s2)
+    for task in ("task_up", "task_right"):
+        np.testing.assert_allclose(exported.band(task).upper, det.band(task).upper, rtol=1e-4)
 
 
 def test_an_exported_detector_recalibrates_and_saves_its_thresholds(tiny_detector, tiny_data, tmp_path):

@@ -24,15 +24,15 @@ from typing import Any
 import numpy as np
 import torch
 
-from rcnf_gym.data.windows import WindowDataset, iter_batches
+from rcnf_gym.data.windows import WindowDataset
 from rcnf_gym.detectors.base import Detector
-from rcnf_gym.detectors.faildetect.band import FunctionalBand, group_trajectories, task_bands
+from rcnf_gym.detectors.faildetect.band_calibration import BandCalibrated
 from rcnf_gym.detectors.faildetect.config import FailDetectConfig
 from rcnf_gym.detectors.faildetect.model import LogpZO, ObsNorm, entangle
 from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
 
 
-class FailDetectDetector(Detector):
+class FailDetectDetector(BandCalibrated, Detector):
     """FailDetect (logpZO flow matching) on the entangled window; see the module docs.
 
     Build with a :class:`FailDetectConfig` or its fields as keywords, then :meth:`fit` on normal windows.
@@ -51,7 +51,7 @@ class FailDetectDetector(Detector):
         self.vocab: TaskVocabulary | None = None
         self.norm: ObsNorm | None = None
         self.history: list[dict[str, Any]] = []
-        self._bands: dict[str, FunctionalBand] = {}
+        self._bands: dict[str, Any] = {}  # task -> FunctionalBand, built from calibration on use
 
     def build(self, vocab: TaskVocabulary, norm: ObsNorm, seed: int = 0) -> FailDetectDetector:
         """A fresh (untrained) model for ``vocab``'s tasks and ``norm``; weights depend only on ``seed``."""
@@ -106,83 +106,6 @@ class FailDetectDetector(Detector):
     def tasks(self) -> list[str]:
         """Task keys this detector knows."""
         return list(self._require()[1].keys)
-
-    # -- FailDetect's calibration ---------------------------------------------------------------
-    def score_episodes(self, dataset: WindowDataset, batch_size: int = 256) -> dict[str, list]:
-        """Per task, one ``(t, scores)`` curve per episode of ``dataset`` (windows need ``episode``, ``t``)."""
-        scores, tasks, episodes, ts = [], [], [], []
-        for batch in iter_batches(dataset, batch_size):
-            if "episode" not in batch or "t" not in batch:
-                raise ValueError(
-                    "FailDetect's band needs each window's 'episode' and 't' (end frame); this dataset's "
-                    f"batches have only {sorted(batch)}"
-                )
-            scores.append(self.score(batch))
-            tasks += [self.resolve_task(k) for k in batch["task"]]
-            episodes.append(np.asarray(batch["episode"]))
-            ts.append(np.asarray(batch["t"]))
-        if not scores:
-            raise ValueError("cannot calibrate on an empty dataset")
-        return group_trajectories(np.concatenate(scores), tasks, np.concatenate(episodes), np.concatenate(ts))
-
-    def calibrate(
-        self,
-        s1: WindowDataset,
-        s2: WindowDataset,
-        alpha: float = 0.05,
-        batch_size: int = 256,
-        min_support: float = 0.5,
-        level: str = "episode",
-        pooled: bool | None = None,
-    ) -> dict[str, float]:
-        """Fit one functional band per task (centre and shape on ``s1``, width on ``s2``).
-
-        The band bounds whole normal trajectories (``level="episode"``, the only level it has). Its
-        centre varies over time and does not cancel, so the splits stay apart (``pooled=True`` raises).
-
-        Sets ``self.thresholds`` to each band's maximum (see the module docs) and returns them;
-        the bands themselves go to ``self.calibration["bands"]`` (saved with the detector).
-        """
-        if level != "episode":
-            raise ValueError(
-                f"level={level!r}: FailDetect's functional band is per episode; expected 'episode'"
-            )
-        if pooled:
-            raise ValueError(
-                "pooled=True: FailDetect's band takes its centre from s1 and its width from s2; "
-                "expected pooled=None or False"
-            )
-        c1, c2 = self.score_episodes(s1, batch_size), self.score_episodes(s2, batch_size)
-        self._bands = task_bands(c1, c2, alpha=alpha, min_support=min_support)
-        self.thresholds = {task: float(band.upper.max()) for task, band in self._bands.items()}
-        self.calibration = {
-            "alpha": float(alpha),
-            "method": "functional_band",
-            "min_support": float(min_support),
-            "n_s1": sum(len(c) for c in c1.values()),
-            "n_s2": sum(len(c) for c in c2.values()),
-            "bands": {task: band.to_dict() for task, band in self._bands.items()},
-        }
-        return dict(self.thresholds)
-
-    def band(self, task: str) -> FunctionalBand:
-        """The calibrated band of ``task`` (key or known prompt)."""
-        if not self._bands:
-            self._bands = {
-                k: FunctionalBand.from_dict(v) for k, v in (self.calibration.get("bands") or {}).items()
-            }
-        if not self._bands:
-            raise RuntimeError("FailDetectDetector has no band yet: call calibrate(s1, s2) first")
-        key = self.resolve_task(task)
-        if key not in self._bands:
-            raise KeyError(f"no band for task {task!r}; calibrated tasks: {sorted(self._bands)}")
-        return self._bands[key]
-
-    def threshold_at(self, task: str, t: Any) -> float | np.ndarray:
-        """The band's level at episode time step(s) ``t`` (a window's end frame): a float for an int
-        ``t``, an array for an array of them."""
-        level = self.band(task).level(t)
-        return float(level) if np.ndim(level) == 0 else level
 
     # -- checkpoints ------------------------------------------------------------------------------
     def checkpoint(self) -> dict[str, Any]:
