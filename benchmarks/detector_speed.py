@@ -314,11 +314,7 @@ def main() -> None:
         meta["onnxruntime"] = onnxruntime.__version__
         rows = path_rows(args.calls)
         meta["load_after"] = round(os.getloadavg()[0], 2)
-        OUT.mkdir(parents=True, exist_ok=True)
-        (OUT / "detector_speed_paths.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
-        table = paths_markdown(rows, meta)
-        (OUT / "detector_speed_paths.md").write_text(table)
-        print(table)
+        write_results("detector_speed_paths", meta, rows, paths_markdown(rows, meta))
         return
     rows = latency_rows(args.models, args.calls)
     for row in rows:
@@ -329,10 +325,14 @@ def main() -> None:
             )
         )
     meta["load_after"] = round(os.getloadavg()[0], 2)
+    write_results("detector_speed", meta, rows, to_markdown(rows, meta))
+
+
+def write_results(stem: str, meta: dict, rows: list[dict], table: str) -> None:
+    """``OUT/STEM.json`` (meta and rows) and ``OUT/STEM.md`` (the table), which is also printed."""
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "detector_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
-    table = to_markdown(rows, meta)
-    (OUT / "detector_speed.md").write_text(table)
+    (OUT / f"{stem}.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    (OUT / f"{stem}.md").write_text(table)
     print(table)
 
 

@@ -108,12 +108,7 @@ def checked_checkpoint(ckpt: Any, where: str, kind: str | None = None) -> dict[s
     if not isinstance(ckpt, Mapping) or any(k not in ckpt for k in REQUIRED_KEYS):
         have = sorted(ckpt) if isinstance(ckpt, Mapping) else type(ckpt).__name__
         raise CheckpointError(f"{where} is not a detector checkpoint: needs keys {REQUIRED_KEYS}; has {have}")
-    version = ckpt["format_version"]
-    if not isinstance(version, int) or version > FORMAT_VERSION:
-        raise CheckpointError(
-            f"{where} has checkpoint format_version {version!r}, newer than this rcnf-gym reads "
-            f"({FORMAT_VERSION}); it was written by rcnf-gym {ckpt.get('package_version', '?')}: upgrade rcnf-gym"
-        )
+    refuse_newer(ckpt, FORMAT_VERSION, where, "checkpoint")
     if kind is not None and ckpt["kind"] != kind:
         raise CheckpointError(
             f"{where} is a {ckpt['kind']!r} checkpoint, not {kind!r}; use rcnf_gym.detectors.load(path)"
@@ -131,6 +126,21 @@ def stored_thresholds(path: str | os.PathLike) -> dict[str, float]:
     else:
         thresholds = read_checkpoint(path).get("thresholds")
     return {str(k): float(v) for k, v in (thresholds or {}).items()}
+
+
+def refuse_newer(entries: Mapping[str, Any], readable: int, where: str, what: str) -> None:
+    """A :class:`CheckpointError` unless ``entries["format_version"]`` is an int this version reads
+    (at most ``readable``); ``what`` names the layout (``"checkpoint"``, ``"export"``).
+
+    >>> refuse_newer({"format_version": 1}, 1, "'m.pt'", "checkpoint")
+    """
+    version = entries["format_version"]
+    if not isinstance(version, int) or version > readable:
+        raise CheckpointError(
+            f"{where} has {what} format_version {version!r}, newer than this rcnf-gym reads "
+            f"({readable}); it was written by rcnf-gym {entries.get('package_version', '?')}: "
+            "upgrade rcnf-gym"
+        )
 
 
 def calibration_mode(level: str, pooled: bool | None) -> bool:

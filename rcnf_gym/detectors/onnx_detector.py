@@ -26,7 +26,7 @@ import numpy as np
 
 from rcnf_gym._optional import require
 from rcnf_gym.data.windows import WindowDataset, check_batch
-from rcnf_gym.detectors.base import CheckpointError, Detector, atomic_write
+from rcnf_gym.detectors.base import CheckpointError, Detector, atomic_write, refuse_newer
 from rcnf_gym.detectors.faildetect.band_calibration import BandCalibrated
 from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
 
@@ -74,13 +74,7 @@ def _metadata(model_bytes: bytes, where: str) -> dict[str, Any]:
     missing = [k for k in REQUIRED_META if k not in meta] if isinstance(meta, dict) else list(REQUIRED_META)
     if missing:
         raise CheckpointError(f"{where}: its {METADATA_KEY!r} metadata lacks {missing}")
-    version = meta["format_version"]
-    if not isinstance(version, int) or version > EXPORT_FORMAT_VERSION:
-        raise CheckpointError(
-            f"{where} has export format_version {version!r}; this rcnf-gym reads up to "
-            f"{EXPORT_FORMAT_VERSION} (the file was written by rcnf-gym {meta.get('package_version', '?')}): "
-            "upgrade rcnf-gym"
-        )
+    refuse_newer(meta, EXPORT_FORMAT_VERSION, where, "export")
     opsets = {o.domain or "ai.onnx": o.version for o in model.opset_import}
     opset = opsets.get("ai.onnx", 0)
     if opset > MAX_OPSET:
