@@ -2,8 +2,8 @@
 
 >>> from rcnf_gym.cli import build_parser
 >>> args = build_parser().parse_args(["export", "--detector", "runs/rcnf", "--out", "rcnf.onnx"])
->>> args.format, args.portable, args.check_data
-('onnx', False, None)
+>>> args.format, args.portable, args.check_data, args.task
+('onnx', False, None, None)
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from rcnf_gym.cli.common import output_file, positive_int
+from rcnf_gym.cli.common import output_file, positive_int, refuse_unless
 
 CHECK_WINDOWS = 256
 """Windows the export is checked on against the PyTorch detector."""
@@ -57,6 +57,14 @@ def run_export(args: argparse.Namespace) -> int:
         raise MissingFileError(args.check_data, "a demonstrations file (its val split checks the export)")
     output_file(args.out)
     detector = load(detector_of(args))
+    if detector.kind == "per_task":  # a combination exports the member of one task
+        if args.task is None:
+            raise BadValueError(
+                "--task", None, f"one of the combination's tasks {detector.tasks} (it exports one member)"
+            )
+        detector = detector.member(args.task)
+    else:
+        refuse_unless(args.task is None, ["--task"] if args.task else [], "with a per-task detector")
     if not exportable(detector):
         raise BadValueError(
             "--detector",
@@ -98,6 +106,11 @@ def add_export_parser(sub: Any) -> argparse.ArgumentParser:
     )
     p.add_argument("--format", choices=("onnx",), default="onnx", help="the file format (default: onnx)")
     p.add_argument("--out", type=Path, required=True, help="the .onnx file to write")
+    p.add_argument(
+        "--task",
+        default=None,
+        help="with a per-task detector (rcnf-gym combine): the task whose member to export",
+    )
     p.add_argument(
         "--portable",
         action="store_true",

@@ -46,6 +46,26 @@ def test_an_exported_rcnf_is_checked_and_evaluates_like_the_checkpoint(demos, be
         assert abs(onnx["rcnf"]["average"][key] - pt["rcnf"]["average"][key]) < 1e-6, key
 
 
+def test_a_per_task_combination_exports_the_member_of_one_task(demos, tmp_path, capsys):
+    from rcnf_gym.detectors import load
+    from rcnf_gym.detectors.per_task import PerTaskDetector
+
+    member = load(_rcnf_run(demos, tmp_path / "rcnf") / "model.pt")
+    PerTaskDetector({"a": member}).save(tmp_path / "combined.pt")
+    argv = ["export", "--detector", str(tmp_path / "combined.pt"), "--out", str(tmp_path / "a.onnx")]
+    assert run(argv) == 2
+    assert "--task: got None, expected one of the combination's tasks ['TASK_A']" in capsys.readouterr().err
+    assert main([*argv, "--task", "TASK_A", "--windows", "4"]) == 0
+    assert load(tmp_path / "a.onnx").tasks == ["TASK_A"]
+    assert (
+        run(
+            ["export", "--detector", str(tmp_path / "rcnf"), "--out", str(tmp_path / "b.onnx"), "--task", "X"]
+        )
+        == 2
+    )
+    assert "--task applies with a per-task detector only" in capsys.readouterr().err
+
+
 def test_what_cannot_be_exported_is_refused_in_one_line(demos, tmp_path, capsys):
     maha = fit_mahalanobis(tmp_path / "maha")
     assert run(["export", "--detector", str(maha), "--out", str(tmp_path / "m.onnx")]) == 2
