@@ -7,7 +7,9 @@ not their arithmetic):
 
 - each step's ActNorm and LU-parametrised 1x1 convolution become an offset and one ``T x T``
   matrix (their log-determinants, constants, one number for the whole flow);
-- the per-point MLPs' second layers, linear after the pool, go into the GRU's input weights;
+- the per-point MLPs' second layers, linear after the pool, go into the GRU's input weights, and
+  both branches' first layers (with the positional branch's per-frame term) into one 1x1
+  convolution over the points;
 - the query tokens of every step depend only on the robot state and the task: they, their
   LayerNorm and their attention projection are computed for all K steps at once, before the steps;
 - the token mix is one matrix product, and the head's log-scale columns come pre-divided by the
@@ -96,8 +98,9 @@ class FoldedBlock(nn.Module):
 
 
 class FoldedStep(nn.Module):
-    """One flow step on time-major windows ``z (T, B * N * 2)``: ``A (z + b)`` (ActNorm and 1x1
-    convolution), then the affine coupling; returns ``(z', tanh of the log-scales (T_t, B, N*2))``."""
+    """One flow step on time-major, coordinate-major windows ``z (T, B * 2 * N)``: ``A (z + b)``
+    (ActNorm and 1x1 convolution), then the affine coupling; returns ``(z', tanh of the log-scales
+    (T_t, B, 2*N))``."""
 
     def __init__(self, step: nn.Module, cfg: RCNFConfig) -> None:
         super().__init__()
@@ -118,9 +121,10 @@ class FoldedStep(nn.Module):
         tokens = net.n_streams * net.n_b
         self.encoder = nn.ModuleList(FoldedBlock(b, tokens, tokens) for b in net.encoder)
         self.cross = FoldedBlock(net.cross, cfg.window, tokens, cross=True)
-        # head(token_mix(h)) = M h W^T + (b_m (W 1)^T + b_h); log-scale columns first, over the bound
+        # head(token_mix(h)) = M h W^T + (b_m (W 1)^T + b_h); log-scale columns first, over the
+        # bound, each half in the windows' (coordinate, point) order
         rows = torch.arange(N * 4).view(N, 2, 2)
-        order = torch.cat([rows[..., 0].flatten(), rows[..., 1].flatten()])
+        order = torch.cat([rows[..., 0].T.flatten(), rows[..., 1].T.flatten()])
         div = torch.cat([torch.full((2 * N,), 1 / cfg.scale_bound), torch.ones(2 * N)]).double()
         head_w = _f64(net.head.weight)[order] * div[:, None]
         head_b = _f64(net.head.bias)[order] * div
@@ -129,44 +133,46 @@ class FoldedStep(nn.Module):
         _const(self, "head_b", _f64(net.token_mix.bias)[:, None] * head_w.sum(1) + head_b, dtype)
 
     def _fold_point_layers(self, net: RCPQNet, dtype: torch.dtype) -> None:
-        """Both branches' first per-point layers as one product on ``[x / r, x]`` (block-diagonal
-        weights), the positional branch's per-frame term (centroid, log radius) and both biases
-        as one per-frame offset."""
+        """Both branches' first per-point layers as one 1x1 convolution over the channels
+        ``[x / r (shape branch), x, centroid, log r^2 (positional branch)]`` of every point, so
+        that the positional branch's per-frame term is part of the same product (ONNX Runtime runs
+        it, the ReLU and the mean over points as two nodes)."""
         H = self.hidden
-        weights, biases, frame = [], [], []
-        if net.shape_in is not None:
-            weights.append(_f64(net.shape_in.weight).T)
-            biases.append(_f64(net.shape_in.bias))
-            frame.append(torch.zeros(3, H, dtype=torch.float64))
-        if net.pos_in is not None:
-            weights.append(_f64(net.pos_in.weight).T)
-            biases.append(_f64(net.pos_in.bias))
-            w = _f64(net.pos_frame.weight).T.clone()  # rows: centroid x, y, log radius
-            w[2] *= 0.5  # log r = 0.5 log r^2: the layer takes log r^2
-            frame.append(w)
-        _const(self, "point_w", torch.block_diag(*weights), dtype)
-        _const(self, "point_b", torch.cat(biases), dtype)
-        _const(self, "frame_w", torch.cat(frame, dim=1), dtype)
+        blocks, biases = [], []
         self.shape_branch, self.positional_branch = net.shape_in is not None, net.pos_in is not None
+        channels = 2 * int(self.shape_branch) + 5 * int(self.positional_branch)
+        if self.shape_branch:
+            w = torch.zeros(H, channels, dtype=torch.float64)
+            w[:, 0:2] = _f64(net.shape_in.weight)
+            blocks.append(w)
+            biases.append(_f64(net.shape_in.bias))
+        if self.positional_branch:
+            w = torch.zeros(H, channels, dtype=torch.float64)
+            first = channels - 5
+            w[:, first : first + 2] = _f64(net.pos_in.weight)
+            frame = _f64(net.pos_frame.weight)  # columns: centroid x, y, log radius
+            w[:, first + 2 : first + 4] = frame[:, 0:2]
+            w[:, first + 4] = 0.5 * frame[:, 2]  # log r = 0.5 log r^2: the channel is log r^2
+            blocks.append(w)
+            biases.append(_f64(net.pos_in.bias))
+        _const(self, "point_w", torch.cat(blocks)[:, :, None], dtype)  # (S*H, channels, 1)
+        _const(self, "point_b", torch.cat(biases), dtype)
 
     def memory(self, points: torch.Tensor) -> torch.Tensor:
-        """Memory tokens ``(B * S * T_b, H)`` of the conditioning frames ``points (T_b, B, N, 2)``."""
+        """Memory tokens ``(B * S * T_b, H)`` of the conditioning frames ``points (T_b * B, 2, N)``
+        (coordinates first)."""
         centre = points.mean(dim=2, keepdim=True)
         rel = points - centre
-        var = rel.square().mean(dim=(2, 3), keepdim=True) + 1e-6  # r^2
-        inputs = []
+        var = rel.square().mean(dim=(1, 2), keepdim=True) + 1e-6  # r^2
+        channels = []
         if self.shape_branch:
-            inputs.append(rel / var.sqrt())
+            channels.append(rel / var.sqrt())
         if self.positional_branch:
-            inputs.append(points)
-        inputs = inputs[0] if len(inputs) == 1 else torch.cat(inputs, dim=-1)
-        pre = torch.matmul(inputs, self.point_w)
-        if self.positional_branch:
-            frame = torch.matmul(torch.cat([centre, var.log()], dim=-1), self.frame_w)
-            pre = pre + (frame + self.point_b)
-        else:
-            pre = pre + self.point_b
-        h = self.gru(F.relu(pre).mean(dim=2))[0]  # (T_b, B, S*H)
+            frame = torch.cat([centre, var.log()], dim=1).expand(-1, -1, self.num_points)
+            channels += [points, frame]
+        features = channels[0] if len(channels) == 1 else torch.cat(channels, dim=1)
+        pooled = F.adaptive_avg_pool1d(F.relu(F.conv1d(features, self.point_w, self.point_b)), 1)
+        h = self.gru(pooled.reshape(self.n_b, -1, self.n_streams * self.hidden))[0]  # (T_b, B, S*H)
         return (h.transpose(0, 1) + self.memory_embed).reshape(-1, self.hidden)
 
     def forward(
@@ -174,7 +180,7 @@ class FoldedStep(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         z = torch.mm(self.mix, z + self.shift)
         xb, xt = z.split([self.n_b, self.n_t], dim=0)
-        memory = self.memory(xb.reshape(self.n_b, -1, self.num_points, 2))
+        memory = self.memory(xb.reshape(-1, 2, self.num_points))
         for block in self.encoder:
             memory = block(memory)
         h = self.cross(query, query_proj, memory).reshape(-1, self.token_mix.shape[1], self.hidden)
@@ -272,7 +278,7 @@ class FoldedNLL(nn.Module):
         cfg = self.cfg
         T, P = cfg.window, cfg.num_points * 2
         query, query_proj = self.queries(s.reshape(-1, cfg.state_dim), tau)
-        z = x.reshape(-1, T, P).transpose(0, 1).reshape(T, -1)  # time-major (T, B*P)
+        z = x.permute(1, 0, 3, 2).reshape(T, -1)  # (T, B*2*N): time-major, coordinates before points
         tanhs = []
         for step, q, q_proj in zip(self.steps, query, query_proj, strict=True):
             z, tanh = step(z, q, q_proj)
