@@ -22,7 +22,7 @@ evaluations and the window datasets that detectors train and calibrate on.
 
 Scores depend on where an episode is scored only through the batch a window is scored in, and
 only to float32 rounding (:func:`score_rtol`). RC-NF scores batches of fewer than ``EAGER_BATCH``
-(32) windows with its inference form (through ONNX Runtime where installed, else TorchScript) and
+(64) windows with its inference form (through ONNX Runtime where installed, else TorchScript) and
 larger ones, on a CPU, with the eager training form: the two round differently, and agree to a
 relative :data:`NETWORK_SCORE_RTOL` = 1e-4 (measured: at most 1.1e-6 on the tests' tiny model;
 2.9e-5, or 6.8e-5 absolute, on 400 validation windows of the LIBERO-10 RC-NF, whose float32

@@ -26,7 +26,7 @@ def test_rcnf_scores_agree_across_the_inference_and_eager_paths_to_the_stated_to
     from rcnf_gym.detectors.rcnf.detector import EAGER_BATCH
 
     detector = detectors["rcnf"]
-    n = EAGER_BATCH + 5  # 37 windows: one eager call
+    n = EAGER_BATCH + 5  # one eager call (of the 80 windows)
     together = detector.score(windows.get_batch(np.arange(n)))
     one_by_one = np.array([detector.score(windows.get_batch([i]))[0] for i in range(n)])
     np.testing.assert_allclose(together, one_by_one, rtol=NETWORK_SCORE_RTOL, atol=0)

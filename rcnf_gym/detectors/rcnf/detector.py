@@ -35,8 +35,9 @@ from rcnf_gym.detectors.rcnf.embedding import TaskVocabulary
 from rcnf_gym.detectors.rcnf.flow import RCNF
 from rcnf_gym.detectors.rcnf.inputs import StateNorm, prepare
 
-EAGER_BATCH = 32
-"""Batches of at least this many windows are scored eagerly on a CPU (chunked per-point layer)."""
+EAGER_BATCH = 64
+"""Batches of at least this many windows are scored eagerly on a CPU (fused per-point kernel): the
+crossover with the inference form through ONNX Runtime (``benchmarks/score_speed.py``)."""
 
 BACKENDS = ("auto", "onnxruntime", "torchscript", "eager")
 """How small batches are scored: ``auto`` (ONNX Runtime where installed, else TorchScript), the
