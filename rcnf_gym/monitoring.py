@@ -24,9 +24,9 @@ Scores depend on where an episode is scored only through the batch a window is s
 only to float32 rounding (:func:`score_rtol`). RC-NF scores batches of fewer than ``EAGER_BATCH``
 (64) windows with its inference form (through ONNX Runtime where installed, else TorchScript) and
 larger ones, on a CPU, with the eager training form: the two round differently, and agree to a
-relative :data:`NETWORK_SCORE_RTOL` = 1e-4 (measured: at most 1.1e-6 on the tests' tiny model;
-2.9e-5, or 6.8e-5 absolute, on 400 validation windows of the LIBERO-10 RC-NF, whose float32
-scores are themselves about 5e-4 from float64's). FailDetect's
+relative :data:`NETWORK_SCORE_RTOL` = 1e-4 (for the LIBERO-10 RC-NF, `rcnf-gym export --detector
+runs/rcnf --check-data data/libero10_demos.h5` measured the inference form against the training
+form on 256 validation windows: at most 2.0e-5 absolute, 3.9e-6 relative). FailDetect's
 float32 U-Net agrees to the same 1e-4 (measured: 2.2e-7 at the default size, up to 1.6e-5 for
 the tests' tiny model, whose squared-norm score cancels more); the NumPy baselines (Mahalanobis,
 kNN) to :data:`SCORE_RTOL` (about 1e-14 measured). Thresholds and verdicts come from those scores

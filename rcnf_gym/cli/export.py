@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from rcnf_gym.cli.common import output_file, positive_int, refuse_unless
+from rcnf_gym.cli.common import output_file, positive_int, refuse_unless, set_flags
 
 CHECK_WINDOWS = 256
 """Windows the export is checked on against the PyTorch detector."""
@@ -34,7 +34,7 @@ def check_windows(detector: Any, data: Path | None, count: int) -> dict[str, Any
 
     splits = open_splits(data, window, 1, detector.tasks, pad_start=getattr(detector, "pad_start", False))
     name = "val" if "val" in splits else next(iter(splits))
-    batch = next(iter_batches(splits[name], max(count * 4, count)))
+    batch = next(iter_batches(splits[name], 4 * count))  # a random ``count`` of the first 4 * count
     pick = np.random.default_rng(0).permutation(len(batch["task"]))[:count]
     return {k: np.asarray(v)[pick] for k, v in batch.items() if k in ("points", "robot_state", "task")}
 
@@ -64,7 +64,7 @@ def run_export(args: argparse.Namespace) -> int:
             )
         detector = detector.member(args.task)
     else:
-        refuse_unless(args.task is None, ["--task"] if args.task else [], "with a per-task detector")
+        refuse_unless(False, set_flags(args, ["task"]), "with a per-task detector")
     if not exportable(detector):
         raise BadValueError(
             "--detector",

@@ -144,12 +144,13 @@ def onnx_bytes(
     return buffer.getvalue()
 
 
-def header(detector: Detector, portable: bool) -> dict[str, Any]:
+def header(detector: Detector, portable: bool, inputs: list[str]) -> dict[str, Any]:
     """The metadata an export carries besides its graph (see the module docs); ``portable``: the
-    graph has standard ONNX operators only."""
+    graph has standard ONNX operators only; ``inputs``: the graph's inputs (an RC-NF without task
+    embedding takes no ``task``)."""
     from rcnf_gym import __version__
 
-    model, vocab, _ = detector._require()  # type: ignore[attr-defined]
+    _, vocab, _ = detector._require()  # type: ignore[attr-defined]
     cfg = detector.config  # type: ignore[attr-defined]
     return jsonable(
         {
@@ -158,7 +159,7 @@ def header(detector: Detector, portable: bool) -> dict[str, Any]:
             "window": int(cfg.window),
             "num_points": int(cfg.num_points),
             "state_dim": int(getattr(cfg, "state_dim", 16)),
-            "inputs": list(INPUT_NAMES),
+            "inputs": list(inputs),
             "output": OUTPUT_NAME,
             "portable": bool(portable),
             "config": cfg.to_dict(),
@@ -170,11 +171,9 @@ def header(detector: Detector, portable: bool) -> dict[str, Any]:
     )
 
 
-def with_metadata(model_bytes: bytes, meta: dict[str, Any]) -> bytes:
-    """``model_bytes`` with ``meta`` as its :data:`METADATA_KEY` metadata entry (replacing one)."""
-    import onnx
-
-    model = onnx.load_from_string(model_bytes)
+def with_metadata(model: Any, meta: dict[str, Any]) -> bytes:
+    """The ONNX ``model`` (a ``ModelProto``) serialised with ``meta`` as its :data:`METADATA_KEY`
+    metadata entry (replacing one)."""
     kept = [p for p in model.metadata_props if p.key != METADATA_KEY]
     del model.metadata_props[:]
     model.metadata_props.extend(kept)
@@ -184,22 +183,29 @@ def with_metadata(model_bytes: bytes, meta: dict[str, Any]) -> bytes:
     return model.SerializeToString()
 
 
+def _fused(model: Any) -> bool:
+    from rcnf_gym.detectors.fused_ops import CONTRIB_DOMAIN
+
+    return any(node.domain == CONTRIB_DOMAIN for node in model.graph.node)
+
+
 def uses_fused_ops(model_bytes: bytes) -> bool:
     """Whether a serialised ONNX model has ONNX Runtime's own operators (not portable)."""
     import onnx
 
-    from rcnf_gym.detectors.fused_ops import CONTRIB_DOMAIN
-
-    return any(node.domain == CONTRIB_DOMAIN for node in onnx.load_from_string(model_bytes).graph.node)
+    return _fused(onnx.load_from_string(model_bytes))
 
 
 def export_bytes(detector: Detector, portable: bool = False) -> bytes:
     """The ONNX file of ``detector`` (what :func:`export_onnx` writes), in memory."""
+    import onnx
+
     module = export_module(detector)
     cfg = detector.config  # type: ignore[attr-defined]
     inputs = example_inputs(cfg.window, cfg.num_points, getattr(cfg, "state_dim", 16))
-    model = onnx_bytes(module, inputs, INPUT_NAMES, OUTPUT_NAME, portable=portable)
-    return with_metadata(model, header(detector, portable=not uses_fused_ops(model)))
+    model = onnx.load_from_string(onnx_bytes(module, inputs, INPUT_NAMES, OUTPUT_NAME, portable=portable))
+    names = [i.name for i in model.graph.input]
+    return with_metadata(model, header(detector, portable=not _fused(model), inputs=names))
 
 
 def export_onnx(detector: Detector, path: str | os.PathLike, portable: bool = False) -> Path:

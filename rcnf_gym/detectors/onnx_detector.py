@@ -90,9 +90,15 @@ class ONNXDetector(Detector):
 
     kind = "onnx"  # replaced per instance by the exported detector's kind
 
-    def __init__(self, model_bytes: bytes, where: str = "the ONNX model", threads: int = 1) -> None:
+    def __init__(
+        self,
+        model_bytes: bytes,
+        where: str = "the ONNX model",
+        threads: int = 1,
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
         super().__init__()
-        meta = _metadata(model_bytes, where)
+        meta = dict(meta) if meta is not None else _metadata(model_bytes, where)  # checked once
         self.model_bytes, self.meta, self.where = model_bytes, meta, where
         self.kind = str(meta["kind"])  # type: ignore[misc]
         self.window = int(meta["window"])
@@ -210,7 +216,8 @@ def jsonable(value: Any) -> Any:
 def from_onnx_bytes(data: bytes, where: str = "the ONNX model", threads: int = 1) -> ONNXDetector:
     """The exported detector in ``data`` (an ONNX file's content)."""
     meta = _metadata(data, where)
-    return (ONNXBandDetector if meta["kind"] == "faildetect" else ONNXDetector)(data, where, threads=threads)
+    cls = ONNXBandDetector if meta["kind"] == "faildetect" else ONNXDetector
+    return cls(data, where, threads=threads, meta=meta)
 
 
 def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
@@ -232,4 +239,4 @@ def load_onnx(path: str | os.PathLike, threads: int = 1) -> ONNXDetector:
 
 def is_onnx_bytes(data: bytes) -> bool:
     """Whether ``data`` looks like an ONNX file rather than a torch checkpoint (a zip or a pickle)."""
-    return not (data[:2] == b"PK" or data[:1] == b"\x80") and data[:1] == b"\x08"
+    return data[:1] == b"\x08"  # a ModelProto's first field; torch writes a zip (PK) or a pickle (0x80)

@@ -4,8 +4,8 @@ The score of a window is its negative log-likelihood under the flow, in nats per
 (``-log p(x | s, tau) / (T * N * 2)``): one float per window, higher = more anomalous, comparable
 across window and point-set sizes. Small batches (a monitor's case) are scored by the flow's
 inference form (:mod:`~rcnf_gym.detectors.rcnf.inference`): through ONNX Runtime where it is
-installed (the ``deploy`` extra; about 3x faster at batch 1 on a CPU than the traced training
-form), else TorchScript-traced and frozen (``backend`` chooses). From ``EAGER_BATCH`` windows on, on
+installed (the ``deploy`` extra; about 2.7x faster at batch 1 on a CPU than the traced training
+form, ``benchmarks/detector_speed.py --paths``), else TorchScript-traced and frozen (``backend`` chooses). From ``EAGER_BATCH`` windows on, on
 a CPU, the eager flow scores, whose per-point layer then runs as a fused kernel or in cache-sized
 chunks (:mod:`~rcnf_gym.detectors.rcnf.point_pool`; the fastest path there,
 ``benchmarks/detector_speed.py``). All paths give the same scores to float32 rounding.

@@ -60,11 +60,11 @@ class FoldedBlock(nn.Module):
     LayerNorm. Self-attention takes ``x`` alone; cross-attention (``cross=True``) takes the query
     tokens ``x``, their projection ``q (B, T, H)`` and the memory ``(B * L, H)``."""
 
-    def __init__(self, block: Block, queries: int, length: int, cross: bool = False) -> None:
+    def __init__(self, block: Block, length: int, cross: bool = False) -> None:
         super().__init__()
         attn = block.attn
         self.heads, self.dim = attn.heads, attn.q.in_features
-        self.queries, self.length, self.cross = queries, length, cross
+        self.length, self.cross = length, cross
         dtype = attn.q.weight.dtype
         if cross:  # keys and values from the memory; the query arrives projected
             weight, bias = attn.kv.weight, attn.kv.bias
@@ -119,8 +119,8 @@ class FoldedStep(nn.Module):
         embed = _f64(net.memory_embed).view(net.n_streams, net.n_b, H).transpose(0, 1)
         _const(self, "memory_embed", embed.reshape(net.n_b, net.n_streams * H), dtype)
         tokens = net.n_streams * net.n_b
-        self.encoder = nn.ModuleList(FoldedBlock(b, tokens, tokens) for b in net.encoder)
-        self.cross = FoldedBlock(net.cross, cfg.window, tokens, cross=True)
+        self.encoder = nn.ModuleList(FoldedBlock(b, tokens) for b in net.encoder)
+        self.cross = FoldedBlock(net.cross, tokens, cross=True)
         # head(token_mix(h)) = M h W^T + (b_m (W 1)^T + b_h); log-scale columns first, over the
         # bound, each half in the windows' (coordinate, point) order
         rows = torch.arange(N * 4).view(N, 2, 2)

@@ -3,7 +3,7 @@
 :class:`SessionScorer` exports a folded flow (:mod:`~rcnf_gym.detectors.rcnf.inference`) to an
 in-memory ONNX graph with ONNX Runtime's fused operators and scores ``(x, s, tau)`` tensors with it,
 so that ``RCNFDetector`` can use it where it used a traced module. Building it takes about as long
-as tracing (1-2 s for the default flow), once per detector.
+as tracing, once per detector.
 """
 
 from __future__ import annotations
