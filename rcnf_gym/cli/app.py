@@ -33,7 +33,7 @@ INTERRUPTED = 130
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``rcnf-gym`` parser: the subcommands in pipeline order, then the tools."""
-    from rcnf_gym.cli import data, demo, diagnose, evaluate, experiments, export, train
+    from rcnf_gym.cli import data, demo, diagnose, evaluate, experiments, export, policy, train
 
     parser = Parser(prog=PROG, description=OVERVIEW, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
@@ -48,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_demo_parser(sub)
     experiments.add_run_parser(sub)
     export.add_export_parser(sub)
+    policy.add_train_policy_parser(sub)
     data.add_stats_parser(sub)
     data.add_show_episode_parser(sub)
     data.add_rollout_parser(sub)

@@ -138,6 +138,12 @@ def run_build_benchmark(args: argparse.Namespace) -> int:
     from rcnf_gym.data.collect import collect
     from rcnf_gym.data.episodes import check_append_compatible
 
+    if args.policy is not None:
+        return run_policy_benchmark(args)
+    if args.split == "calib":
+        raise ConflictingOptionsError(
+            "--split calib applies with --policy only (a policy's rollouts to calibrate on); use test or val"
+        )
     jobs, kind, suite = benchmark_jobs_of(args)
     if args.out is None:
         if args.wrong_task:
@@ -169,8 +175,38 @@ def run_build_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_policy_benchmark(args: argparse.Namespace) -> int:
+    """``build-benchmark --policy RUN``: the learned policy's own rollouts, no anomaly injected,
+    each labelled success or failure by LIBERO's predicate (:mod:`rcnf_gym.data.policy_rollouts`)."""
+    from rcnf_gym.data.policy_rollouts import collect_policy_rollouts, success_table
+
+    refuse_unless(
+        False,
+        set_flags(args, ["suite", "anomalies", "wrong_task", "keep_unverified"]),
+        "without --policy (a policy benchmark injects no anomaly)",
+    )
+    if args.out is None:
+        args.out = f"data/policy_rollouts_{args.split}.h5"
+    output_file(args.out)
+    env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
+    report = collect_policy_rollouts(
+        args.policy,
+        args.out,
+        tasks_of(args.tasks),
+        args.episodes,
+        args.split,
+        args.workers,
+        env_kwargs,
+        progress=not args.no_progress,
+    )
+    print_collect_report(report, args.out)
+    print(f"the policy's success by LIBERO's predicate ({args.split} init states):")
+    print(success_table(args.out))
+    return 0
+
+
 def add_benchmark_choice_arguments(
-    p: argparse.ArgumentParser | Any, defaults: bool = True, tasks: bool = True
+    p: argparse.ArgumentParser | Any, defaults: bool = True, tasks: bool = True, policy: bool = False
 ) -> None:
     """``--tasks --episodes --split --suite --anomalies --wrong-task``: which benchmark episodes
     (``build-benchmark``'s, and ``evaluate --live``'s, where ``defaults=False`` leaves them ``None``
@@ -191,10 +227,11 @@ def add_benchmark_choice_arguments(
     )
     p.add_argument(
         "--split",
-        choices=("test", "val"),
+        choices=("test", "val", "calib") if policy else ("test", "val"),
         default="test" if defaults else None,
         help="init-state split the episodes start from: test (ids 40-49, the benchmark; default) or val "
-        "(30-33, for tuning; write it to its own --out)",
+        "(30-33, for tuning; write it to its own --out)"
+        + ("; with --policy also calib (34-39)" if policy else ""),
     )
     p.add_argument(
         "--suite",
@@ -224,11 +261,19 @@ def add_build_benchmark_parser(sub: Any) -> argparse.ArgumentParser:
         help="2. anomalous and normal rollouts: the benchmark file",
         description=run_build_benchmark.__doc__ + " Resumable, as collect.",
     )
-    add_benchmark_choice_arguments(p)
+    add_benchmark_choice_arguments(p, policy=True)
     p.add_argument(
         "--keep-unverified",
         action="store_true",
         help="keep anomalous episodes whose outcome check failed (flagged in anomaly_outcome)",
+    )
+    p.add_argument(
+        "--policy",
+        default=None,
+        metavar="RUN",
+        help="instead of the experts under anomalies: this trained policy's own rollouts (`rcnf-gym "
+        "train-policy`), no anomaly, each labelled success or failure (default out: "
+        "data/policy_rollouts_SPLIT.h5; --split calib: init states 34-39, to calibrate on)",
     )
     p.add_argument(
         "--out",

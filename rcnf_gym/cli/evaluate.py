@@ -38,6 +38,8 @@ LIVE_ONLY = (
     "num_points",
 )
 OFFLINE_ONLY = ("benchmark", "chunk_size")
+POLICY_ONLY = ("calibration", "alpha")
+"""flags of a policy-rollout benchmark (failure prediction) only"""
 LIVE_DEFAULTS = {"num_envs": 2, "tasks": "all", "episodes": 10, "split": "test", "max_steps": HORIZON}
 """What the live-only flags default to under --live (``None`` before: given without it, refused)."""
 
@@ -53,6 +55,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         not args.live, set_flags(args, OFFLINE_ONLY), "without --live (offline, from a benchmark file)"
     )
     refuse_unless(args.backend == "ray", set_flags(args, ["ray_address"]), "with --backend ray")
+    refuse_unless(not args.live, set_flags(args, POLICY_ONLY), "with a policy-rollout --benchmark")
     detector_names(args.detectors)  # two detectors of one name: refused before any work
     output_dir(args.out)
     if args.live:
@@ -81,8 +84,26 @@ def run_evaluate(args: argparse.Namespace) -> int:
                 unverified=args.include_unverified,
                 progress=not args.no_progress,
             )
+        elif _is_policy_rollouts(args.benchmark):
+            from rcnf_gym.eval.failure_prediction import evaluate_failure_prediction
+
+            refuse_unless(
+                False,
+                set_flags(args, ["tasks", "include_unverified", "chunk_size"]),
+                "with an anomaly benchmark, not a policy-rollout file",
+            )
+            evaluate_failure_prediction(
+                args.detectors,
+                args.benchmark,
+                args.out,
+                calibration=args.calibration,
+                alpha=0.05 if args.alpha is None else args.alpha,
+                progress=not args.no_progress,
+            )
         else:
             import importlib
+
+            refuse_unless(False, set_flags(args, POLICY_ONLY), "with a policy-rollout --benchmark")
 
             # the module (``rcnf_gym.eval.evaluate`` as an attribute is the function it exports)
             evaluate_module = importlib.import_module("rcnf_gym.eval.evaluate")
@@ -101,6 +122,19 @@ def run_evaluate(args: argparse.Namespace) -> int:
     print((Path(args.out) / "results.md").read_text())
     print(f"plots and results.json in {args.out}")
     return 0
+
+
+def _is_policy_rollouts(path: str | None) -> bool:
+    """Whether ``--benchmark`` is a learned policy's rollouts (``build-benchmark --policy``)."""
+    if path is None or not Path(path).is_file():
+        return False
+    from rcnf_gym.data.benchmark import benchmark_kind
+    from rcnf_gym.data.policy_rollouts import POLICY_BENCHMARK
+
+    try:
+        return benchmark_kind(path) == POLICY_BENCHMARK
+    except OSError:
+        return False  # not HDF5: the evaluation says what it is
 
 
 def _tasks(spec: str) -> list[int]:
@@ -163,6 +197,18 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
         "comma-separated (default: every episode of --benchmark; with --live: all)",
     )
     add_progress(p)
+    policy = p.add_argument_group(
+        "failure prediction",
+        "a --benchmark of a learned policy's own rollouts (`build-benchmark --policy`): each detector "
+        "predicts the failed episodes (TPR, TNR, when it first alarms)",
+    )
+    policy.add_argument(
+        "--calibration",
+        default=None,
+        help="also recalibrate each detector on the policy's successful rollouts in this file "
+        "(`build-benchmark --policy RUN --split calib`), a second row each",
+    )
+    policy.add_argument("--alpha", type=float, default=None, help="--calibration's alpha (default: 0.05)")
     dist = p.add_argument_group(
         "backend", "where scoring (offline) or the tasks' rollouts (--live) run; results are the same"
     )

@@ -68,10 +68,12 @@ def collect(
     progress: bool = True,
     file_attrs: dict | None = None,
     keep_unverified: bool = False,
+    policy: str | None = None,
 ) -> dict[str, Any]:
     """Run the jobs not yet done, then merge everything into ``out``; returns a report (with the
     anomalies' verified rates, :func:`~rcnf_gym.data.verification.verification_rates`, when the jobs
-    have anomalies; ``keep_unverified``: see :func:`~rcnf_gym.data.worker.collect_one`).
+    have anomalies; ``keep_unverified`` and ``policy``: see :func:`~rcnf_gym.data.worker.collect_one`;
+    with a policy, the report's ``policy_success`` counts its successful episodes of those run now).
 
     Workers (``workers > 1``) are spawned processes that exit if this one dies; an interrupted
     collection resumes from its part files on the next call with the same ``out``.
@@ -94,7 +96,7 @@ def collect(
 
     def _update(summary: dict) -> None:
         nonlocal ok
-        ok += bool(summary["success"])
+        ok += bool(summary.get("policy_success", summary["success"]))
         bar.update(1)
         bar.set_postfix(success=f"{ok}/{bar.n}")
         if not summary["success"]:
@@ -102,13 +104,17 @@ def collect(
                 f"failed: task {summary['task_index']} init {summary['init_state_id']} seed {summary['seed']}: {summary['reason']}"
             )
 
-    summaries = run_jobs(todo, parts, env_kwargs, keep_unverified, workers=workers, on_summary=_update)
+    summaries = run_jobs(
+        todo, parts, env_kwargs, keep_unverified, workers=workers, on_summary=_update, policy=policy
+    )
     bar.close()
     failures += [s for s in summaries if not s["success"]]
     rates = merge(out, jobs, failures, env_kwargs, file_attrs)
     report = {"jobs": len(jobs), "ran": len(todo), "kept": len(episode_index(out)), "failures": failures}
     if any(j.anomaly for j in jobs):
         report["verification"] = rates
+    if policy:
+        report["policy_success"] = sum(bool(s.get("policy_success")) for s in summaries)
     return report
 
 

@@ -23,7 +23,15 @@ SPLITS: dict[str, list[int]] = {
     "test": list(range(40, 50)),
 }
 DEMO_SPLITS = ("train", "val", "calib1", "calib2")
-SEED_BASE = {"demo": 0, "benchmark": 5_000_000, "benchmark_val": 6_000_000, "wrong_task": 7_000_000}
+SEED_BASE = {
+    "demo": 0,
+    "benchmark": 5_000_000,
+    "benchmark_val": 6_000_000,
+    "wrong_task": 7_000_000,
+    "policy": 8_000_000,
+    "policy_val": 8_200_000,
+    "policy_calib": 8_400_000,
+}
 
 
 def split_of(init_state_id: int) -> str:

@@ -64,7 +64,8 @@ def run_expert_episode(env, expert, job: EpisodeJob) -> dict[str, Any]:
     if labelled and env.anomaly.finished:
         reason = "the anomaly's scenario ended the episode"
     elif not expert.done:
-        reason = f"expert not done after {max_steps} steps (stuck in phase {expert.phase!r})"
+        driver = getattr(expert, "driver", "expert")  # a learned policy says "policy"
+        reason = f"{driver} not done after {max_steps} steps (stuck in phase {expert.phase!r})"
     elif not info["is_success"]:
         reason = "the env's own success check is false after release and retreat"
     else:

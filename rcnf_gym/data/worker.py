@@ -42,12 +42,19 @@ def _worker_env(task_index: int, env_kwargs: dict):
 
 
 def collect_one(
-    job: EpisodeJob, parts_dir: str, env_kwargs: dict, keep_unverified: bool = False
+    job: EpisodeJob,
+    parts_dir: str,
+    env_kwargs: dict,
+    keep_unverified: bool = False,
+    policy: str | None = None,
 ) -> dict[str, Any]:
     """Run one job and write its part file (episode) or failure record; returns a summary.
 
     An anomalous episode is kept when its anomaly triggered and its outcome check did not fail
     (``keep_unverified``: kept all the same, its ``anomaly_outcome`` saying ``verified: false``).
+    ``policy`` (a trained policy's path, :mod:`rcnf_gym.policies`) drives the episode instead of
+    the scripted expert; its normal episodes are kept whether they succeed or fail (the summary's
+    ``policy_success`` says which), since a learned policy's own failures are what is measured.
     """
     from rcnf_gym.data.wrong_task import WRONG_TASK, run_wrong_task_episode
     from rcnf_gym.experts import make_expert
@@ -60,6 +67,10 @@ def collect_one(
     try:
         if job.anomaly == WRONG_TASK:  # not an env anomaly: another task's expert drives
             episode = run_wrong_task_episode(env, job)
+        elif policy:
+            from rcnf_gym.policies.runtime import PolicyFactory
+
+            episode = run_expert_episode(env, PolicyFactory(policy)(job.task_index, job.seed), job)
         else:
             episode = run_expert_episode(env, make_expert(job.task_index), job)
         length = len(episode["actions"])
@@ -74,12 +85,17 @@ def collect_one(
                 success, reason = False, f"the anomaly's outcome was not verified ({measured})"
             else:
                 success, reason = True, ""
+        elif policy:  # kept either way: the policy's own success is the label
+            success, reason = True, ""
         else:
             success, reason = episode["attrs"]["success"], episode["attrs"]["reason"]
     except Exception as err:  # a broken episode is reported, never kept
         episode, success, reason, length, verified = None, False, f"{type(err).__name__}: {err}", 0, None
     parts = Path(parts_dir)
     summary = {**asdict(job), "name": job.name, "success": success, "reason": reason, "length": length}
+    if policy and episode is not None:
+        summary["policy_success"] = bool(episode["attrs"]["success"])
+        summary["policy_reason"] = episode["attrs"]["reason"]
     if job.anomaly:
         summary["verified"] = verified
         summary["anomaly_type"] = (
@@ -99,6 +115,7 @@ def run_jobs(
     keep_unverified: bool = False,
     workers: int = 1,
     on_summary: Callable[[dict[str, Any]], None] | None = None,
+    policy: str | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`collect_one` for every job, here (``workers <= 1``) or in ``workers`` spawned processes;
     the summaries in the order they finish (each also handed to ``on_summary`` as it arrives)."""
@@ -113,10 +130,12 @@ def run_jobs(
 
     if workers <= 1:
         for job in jobs:
-            _done(collect_one(job, str(parts_dir), env_kwargs, keep_unverified))
+            _done(collect_one(job, str(parts_dir), env_kwargs, keep_unverified, policy))
         return summaries
     with process_pool(workers) as pool:
-        futures = [pool.submit(collect_one, job, str(parts_dir), env_kwargs, keep_unverified) for job in jobs]
+        futures = [
+            pool.submit(collect_one, job, str(parts_dir), env_kwargs, keep_unverified, policy) for job in jobs
+        ]
         for fut in as_completed(futures):
             _done(fut.result())
     return summaries

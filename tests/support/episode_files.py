@@ -66,3 +66,32 @@ def fit_mahalanobis(out, calibrated=True, seed=10, tasks=("TASK_A",)):
         det.thresholds = dict.fromkeys(tasks, 1e9)
     out = Path(out)
     return det.save(out if out.suffix == ".pt" else out / "model.pt")
+
+
+def write_policy_rollouts(path, split="test", n=6, tasks=("TASK_A",), jump=0.8, failures=True):
+    """A policy-rollout file (``build-benchmark --policy``'s layout) of ``n`` episodes per task on
+    ``split``'s init states; with ``failures``, every other one failed, its points moving by
+    ``jump`` from frame 15 on."""
+    from rcnf_gym.data.episodes import write_episode_file
+    from rcnf_gym.data.jobs import split_of
+    from rcnf_gym.data.policy_rollouts import POLICY_BENCHMARK, POLICY_SPLITS
+
+    pool = POLICY_SPLITS[split]
+    episodes = []
+    for i, task in enumerate(tasks):
+        for k in range(n):
+            init = pool[k % len(pool)]
+            ep = fake_episode(30, task=task, seed=500 + 10 * i + k, split=split_of(init), init_state_id=init)
+            failed = failures and k % 2 == 1
+            if failed:
+                ep["points"][15:] += jump
+            ep["attrs"]["success"] = not failed
+            episodes.append((f"t{i}_ep{k}", ep))
+    attrs = {
+        "benchmark": POLICY_BENCHMARK,
+        "benchmark_split": split,
+        "num_points": 64,
+        "point_source": "geometry",
+    }
+    write_episode_file(path, episodes, attrs)
+    return Path(path)

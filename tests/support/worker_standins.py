@@ -29,7 +29,9 @@ def pid_then_sleep(folder: str, item: object = None) -> None:
     time.sleep(SLEEP_S)
 
 
-def collect_one_standin(job, parts_dir: str, env_kwargs: dict, keep_unverified: bool = False) -> dict:
+def collect_one_standin(
+    job, parts_dir: str, env_kwargs: dict, keep_unverified: bool = False, policy: str | None = None
+) -> dict:
     """Stands in for :func:`rcnf_gym.data.worker.collect_one` (same arguments), without a scene."""
     _report(parts_dir)
     time.sleep(SLEEP_S)
