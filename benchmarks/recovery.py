@@ -3,10 +3,14 @@ pushed out of it, a stalled controller, an object moved before the grasp, a fixt
 
     python benchmarks/recovery.py [--detector runs/demo/rcnf] [--threshold calibrated -1.5] [--episodes 10]
     python benchmarks/recovery.py --tasks fetch --detector runs/fetch/rcnf --horizon 200
+    python benchmarks/recovery.py --policy runs/policy --detector runs/rcnf --tasks 0,5,9 --episodes 10
     python benchmarks/recovery.py --scenario push:0,5,6 freeze:0,5,6 relocate:0,5,6 fixture_change:2,3,9 \\
         --episodes 5 --train-baseline mahalanobis
 
 Any task of either family (``--tasks``: indices, names or ``fetch``; the default is the book task).
+``--policy RUN`` puts a trained imitation policy (``rcnf-gym train-policy``) in the expert's place:
+its episodes may fail on their own, so its ``normal`` rows are its own success rate; after a homing
+it acts afresh from the scene (``LearnedPolicy.restart``); results go to ``policy_<stem>.*``.
 
 ``--scenario`` (default ``knock``) takes one or more scenarios, each ``name`` (on ``--tasks``) or
 ``name:tasks``; a task its family does not apply to is skipped with a note (the table is in
@@ -216,6 +220,7 @@ def roll_all(plan: dict[int, list[Scenario]], detector, thresholds: list, args, 
     from rcnf_gym.data.collect import SEED_BASE, SPLITS, make_task_env
     from rcnf_gym.envs.tasks import task_by_index
     from rcnf_gym.experts import make_expert
+    from rcnf_gym.policies import PolicyFactory
 
     test = SPLITS["test"]
     todo = {task: conditions_of(scenarios, thresholds) for task, scenarios in plan.items()}
@@ -224,7 +229,7 @@ def roll_all(plan: dict[int, list[Scenario]], detector, thresholds: list, args, 
     for task, conditions in todo.items():
         horizon = args.horizon or task_by_index(task).max_steps
         base = make_task_env(task, horizon=None, terminate_on_success=False)
-        expert = make_expert(task)
+        expert = PolicyFactory(args.policy)(task) if args.policy else make_expert(task)
         for scenario, handler, threshold in conditions:
             env, replanner = wrap(base, detector, scenario, handler, threshold, args)
             wins = 0
@@ -429,6 +434,12 @@ def parse_args() -> argparse.Namespace:
     )
     parser.add_argument("--detector", default=None, help="a Detector checkpoint (run dir or .pt)")
     parser.add_argument(
+        "--policy",
+        default=None,
+        help="a trained policy (`rcnf-gym train-policy` run) drives the episodes instead of the experts; "
+        "after a homing it acts afresh from the scene (LearnedPolicy.restart)",
+    )
+    parser.add_argument(
         "--train-baseline",
         choices=("mahalanobis", "knn", "context"),
         default=None,
@@ -502,8 +513,15 @@ def main() -> None:
     print(f"detector: {origin}")
     thresholds = list(dict.fromkeys(args.threshold))
     start = time.perf_counter()
+    if args.policy:
+        from rcnf_gym.policies import load_policy
+
+        trained = load_policy(args.policy)
+        for task in tasks:
+            trained.task_id(task)  # a task it was not trained on: refused before any episode
     meta = {
         "detector": origin,
+        "policy": args.policy or "scripted experts",
         "tasks": tasks,
         "scenarios": {
             name: {
@@ -520,7 +538,7 @@ def main() -> None:
         "rollback": {"target": args.target, "cooldown": args.cooldown, "max_recoveries": args.max_recoveries},
         "replan": {"cooldown": args.replan_cooldown, "max_replans": args.max_replans},
     }
-    stem = args.stem or result_stem(tasks, list(args.scenario_tasks))
+    stem = args.stem or ("policy_" if args.policy else "") + result_stem(tasks, list(args.scenario_tasks))
 
     def write(episodes: list[dict]) -> str:
         done = list(dict.fromkeys(e["task"] for e in episodes))

@@ -3,8 +3,8 @@ and looking at episode files. Heavy imports happen inside the commands.
 
 >>> from rcnf_gym.cli import build_parser
 >>> args = build_parser().parse_args(["collect", "--tasks", "5", "--episodes", "2"])
->>> args.tasks, args.episodes, args.workers, args.out
-('5', 2, 2, 'data/libero10_demos.h5')
+>>> args.tasks, args.episodes, args.workers, args.out  # out: the default file, set when it runs
+('5', 2, 2, None)
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ DEFAULT_WRONG_TASK = "data/libero_wrong_task.h5"
 
 # ----------------------------------------------------------------------------- collect
 def run_collect(args: argparse.Namespace) -> int:
-    """Roll out the scripted experts and keep the successful episodes as demonstrations (HDF5)."""
+    """Roll out the scripted experts (--policy: a trained policy) and keep the successful episodes
+    as demonstrations (HDF5)."""
     from rcnf_gym.data.collect import collect, demo_jobs
     from rcnf_gym.data.episodes import DEMONSTRATIONS, check_append_compatible
 
@@ -46,17 +47,40 @@ def run_collect(args: argparse.Namespace) -> int:
         args.split = args.splits
     splits = demo_splits(args.split or "all")
     tasks = tasks_of(args.tasks)
+    if args.out is None:
+        args.out = DEFAULT_DEMOS if args.policy is None else DEFAULT_POLICY_DEMOS
     output_file(args.out)
+    if args.policy is None:
+        _refuse_policy_episodes(args.out)
     check_append_compatible(
         args.out, kind=DEMONSTRATIONS, num_points=args.num_points, point_source=args.point_source
     )
     jobs = demo_jobs(tasks, args.episodes, splits)
     env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
-    report = collect(
-        jobs, args.out, workers=args.workers, env_kwargs=env_kwargs, progress=not args.no_progress
-    )
+    if args.policy is not None:
+        from rcnf_gym.data.policy_rollouts import collect_policy_demos
+
+        report = collect_policy_demos(
+            args.policy, args.out, jobs, args.workers, env_kwargs, not args.no_progress
+        )
+    else:
+        report = collect(
+            jobs, args.out, workers=args.workers, env_kwargs=env_kwargs, progress=not args.no_progress
+        )
     print_collect_report(report, args.out)
     return 0
+
+
+DEFAULT_POLICY_DEMOS = "data/policy_demos.h5"
+
+
+def _refuse_policy_episodes(out: str) -> None:
+    """The experts' demonstrations do not go into a file of a trained policy's episodes."""
+    from rcnf_gym.data.episodes import file_attrs
+    from rcnf_gym.errors import WrongFileKindError
+
+    if Path(out).is_file() and "policy_sha256" in file_attrs(out):
+        raise WrongFileKindError(out, "a trained policy's episodes", "the experts'; write to another --out")
 
 
 def demo_splits(spec: str) -> list[str]:
@@ -97,7 +121,18 @@ def add_collect_parser(sub: Any) -> argparse.ArgumentParser:
         "names from train,val,calib1,calib2,test, comma-separated",
     )
     p.add_argument("--splits", default=None, help=argparse.SUPPRESS)  # deprecated alias of --split
-    p.add_argument("--out", default=DEFAULT_DEMOS, help=f"demonstrations file (default: {DEFAULT_DEMOS})")
+    p.add_argument(
+        "--policy",
+        default=None,
+        metavar="RUN",
+        help="a trained policy (`rcnf-gym train-policy`) drives instead of the experts: its own successes "
+        "as demonstrations, to train and calibrate detectors on (write them to their own --out)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help=f"demonstrations file (default: {DEFAULT_DEMOS}; --policy: {DEFAULT_POLICY_DEMOS})",
+    )
     add_workers(p)
     add_env_arguments(p)
     add_progress(p)

@@ -27,6 +27,7 @@ from rcnf_gym.cli.data import DEFAULT_BENCHMARK, add_benchmark_choice_arguments
 from rcnf_gym.constants import HORIZON, NUM_POINTS
 
 LIVE_ONLY = (
+    "policy",
     "num_envs",
     "episodes",
     "split",
@@ -73,6 +74,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             evaluate_live(
                 args.detectors,
                 args.out,
+                policy_factory=_policy_factory(args),
                 jobs=jobs,
                 tasks=_tasks(args.tasks),
                 episodes=args.episodes,
@@ -122,6 +124,30 @@ def run_evaluate(args: argparse.Namespace) -> int:
     print((Path(args.out) / "results.md").read_text())
     print(f"plots and results.json in {args.out}")
     return 0
+
+
+def _policy_factory(args: argparse.Namespace) -> Any:
+    """``--policy RUN``'s factory, checked against the tasks and points before any rollout
+    (``None``: the scripted experts)."""
+    if args.policy is None:
+        return None
+    from rcnf_gym.errors import ConflictingOptionsError
+    from rcnf_gym.policies import PolicyFactory
+
+    if args.wrong_task:
+        raise ConflictingOptionsError(
+            "--wrong-task is driven by the variant tasks' experts; leave out --policy (or --wrong-task)"
+        )
+    factory = PolicyFactory(args.policy)
+    trained = factory.trained()
+    for task in _tasks(args.tasks):
+        trained.task_id(task)
+    if args.num_points != trained.num_points:
+        raise ValueError(
+            f"the policy at {trained.where!r} was trained on {trained.num_points} points a frame; "
+            f"--num-points is {args.num_points}"
+        )
+    return factory
 
 
 def _is_policy_rollouts(path: str | None) -> bool:
@@ -235,6 +261,13 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
         "live", "--live: roll the build-benchmark jobs out in a vector env instead of reading --benchmark"
     )
     live.add_argument("--live", action="store_true", help="evaluate on live rollouts (scripted experts)")
+    live.add_argument(
+        "--policy",
+        default=None,
+        metavar="RUN",
+        help="a trained policy (`rcnf-gym train-policy`) drives the live rollouts instead of the experts; "
+        "its normal episodes count where it succeeds",
+    )
     live.add_argument(
         "--num-envs",
         type=positive_int,

@@ -69,10 +69,11 @@ def collect(
     file_attrs: dict | None = None,
     keep_unverified: bool = False,
     policy: str | None = None,
+    keep_failures: bool = False,
 ) -> dict[str, Any]:
     """Run the jobs not yet done, then merge everything into ``out``; returns a report (with the
     anomalies' verified rates, :func:`~rcnf_gym.data.verification.verification_rates`, when the jobs
-    have anomalies; ``keep_unverified`` and ``policy``: see :func:`~rcnf_gym.data.worker.collect_one`;
+    have anomalies; ``keep_unverified``, ``policy`` and ``keep_failures``: see :func:`~rcnf_gym.data.worker.collect_one`;
     with a policy, the report's ``policy_success`` counts its successful episodes of those run now).
 
     Workers (``workers > 1``) are spawned processes that exit if this one dies; an interrupted
@@ -105,7 +106,14 @@ def collect(
             )
 
     summaries = run_jobs(
-        todo, parts, env_kwargs, keep_unverified, workers=workers, on_summary=_update, policy=policy
+        todo,
+        parts,
+        env_kwargs,
+        keep_unverified,
+        workers=workers,
+        on_summary=_update,
+        policy=policy,
+        keep_failures=keep_failures,
     )
     bar.close()
     failures += [s for s in summaries if not s["success"]]

@@ -19,7 +19,7 @@ no per-frame label (the failure-prediction protocol defines it).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -100,18 +100,49 @@ def collect_policy_rollouts(
     env_kwargs: dict | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Roll the trained policy out (:func:`policy_jobs`) into ``out``, resumable as every
-    collection (:func:`~rcnf_gym.data.collect.collect`); returns its report. The policy is read and
-    checked against the tasks and the env's ``num_points`` before any episode runs."""
+    """Roll the trained policy out (:func:`policy_jobs`) into ``out``, every episode kept with its
+    success label; resumable as every collection (:func:`~rcnf_gym.data.collect.collect`);
+    returns its report."""
+    attrs = {"benchmark": POLICY_BENCHMARK, "benchmark_split": split}
+    jobs = policy_jobs(list(tasks), episodes, split)
+    return collect_with_policy(policy, out, jobs, attrs, workers, env_kwargs, progress, keep_failures=True)
+
+
+def collect_policy_demos(
+    policy: str | Path,
+    out: str | Path,
+    jobs: Sequence[EpisodeJob],
+    workers: int = 2,
+    env_kwargs: dict | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """``collect --policy``: the policy's successful episodes of ``jobs`` as demonstrations (its
+    failures reported and left out), to train and calibrate detectors on the policy's own
+    successes, as FailDetect does."""
+    return collect_with_policy(policy, out, jobs, {}, workers, env_kwargs, progress, keep_failures=False)
+
+
+def collect_with_policy(
+    policy: str | Path,
+    out: str | Path,
+    jobs: Sequence[EpisodeJob],
+    file_attrs: dict[str, Any],
+    workers: int,
+    env_kwargs: dict | None,
+    progress: bool,
+    keep_failures: bool,
+) -> dict[str, Any]:
+    """A collection driven by a trained policy. The policy is read and checked against the jobs'
+    tasks and the env's ``num_points`` before any episode runs, and the file records which policy
+    (path and SHA-256): adding another policy's episodes to it is refused."""
     from rcnf_gym.constants import NUM_POINTS
     from rcnf_gym.data.collect import collect
-    from rcnf_gym.data.episodes import check_append_compatible
+    from rcnf_gym.data.episodes import DEMONSTRATIONS, check_append_compatible
     from rcnf_gym.policies.runtime import load_policy, policy_file
 
-    tasks = list(tasks)
     env_kwargs = dict(env_kwargs or {})
     trained = load_policy(policy)
-    for task in tasks:
+    for task in dict.fromkeys(j.task_index for j in jobs):
         trained.task_id(task)
     num_points = int(env_kwargs.get("num_points", NUM_POINTS))
     if num_points != trained.num_points:
@@ -121,8 +152,8 @@ def collect_policy_rollouts(
         )
     check_append_compatible(
         out,
-        kind=POLICY_BENCHMARK,
-        split=split,
+        kind=str(file_attrs.get("benchmark", DEMONSTRATIONS)),
+        split=file_attrs.get("benchmark_split"),
         num_points=num_points,
         point_source=env_kwargs.get("point_source", "geometry"),
     )
@@ -133,18 +164,14 @@ def collect_policy_rollouts(
     marker.parent.mkdir(parents=True, exist_ok=True)
     marker.write_text(digest)
     return collect(
-        policy_jobs(tasks, episodes, split),
+        jobs,
         out,
         workers=workers,
         env_kwargs=env_kwargs,
         progress=progress,
-        file_attrs={
-            "benchmark": POLICY_BENCHMARK,
-            "benchmark_split": split,
-            "policy": path,
-            "policy_sha256": digest,
-        },
+        file_attrs={**file_attrs, "policy": path, "policy_sha256": digest},
         policy=path,
+        keep_failures=keep_failures,
     )
 
 
@@ -160,12 +187,17 @@ def policy_digest(path: str | Path) -> str:
 
 
 def check_same_policy(out: str | Path, digest: str) -> None:
-    """Refuse to add rollouts of one policy to a file (or an interrupted collection) of another."""
+    """Refuse to add rollouts of one policy to a file (or an interrupted collection) of another,
+    or to a file of the experts' episodes."""
     from rcnf_gym.data.episodes import file_attrs
     from rcnf_gym.errors import WrongFileKindError
 
     out = Path(out)
     found = file_attrs(out).get("policy_sha256") if out.is_file() else None
+    if out.is_file() and found is None:
+        raise WrongFileKindError(
+            out, "the scripted experts' episodes", "a trained policy's; write to another --out"
+        )
     marker = parts_dir_for(out) / POLICY_MARKER
     if found is None and marker.is_file():
         found = marker.read_text().strip()

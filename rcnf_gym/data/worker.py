@@ -47,14 +47,16 @@ def collect_one(
     env_kwargs: dict,
     keep_unverified: bool = False,
     policy: str | None = None,
+    keep_failures: bool = False,
 ) -> dict[str, Any]:
     """Run one job and write its part file (episode) or failure record; returns a summary.
 
     An anomalous episode is kept when its anomaly triggered and its outcome check did not fail
     (``keep_unverified``: kept all the same, its ``anomaly_outcome`` saying ``verified: false``).
     ``policy`` (a trained policy's path, :mod:`rcnf_gym.policies`) drives the episode instead of
-    the scripted expert; its normal episodes are kept whether they succeed or fail (the summary's
-    ``policy_success`` says which), since a learned policy's own failures are what is measured.
+    the scripted expert (the summary's ``policy_success`` says whether it succeeded); with
+    ``keep_failures`` its normal episodes are kept whether they succeed or fail, since a learned
+    policy's own failures are what a policy benchmark measures.
     """
     from rcnf_gym.data.wrong_task import WRONG_TASK, run_wrong_task_episode
     from rcnf_gym.experts import make_expert
@@ -85,7 +87,7 @@ def collect_one(
                 success, reason = False, f"the anomaly's outcome was not verified ({measured})"
             else:
                 success, reason = True, ""
-        elif policy:  # kept either way: the policy's own success is the label
+        elif policy and keep_failures:  # kept either way: the policy's own success is the label
             success, reason = True, ""
         else:
             success, reason = episode["attrs"]["success"], episode["attrs"]["reason"]
@@ -116,6 +118,7 @@ def run_jobs(
     workers: int = 1,
     on_summary: Callable[[dict[str, Any]], None] | None = None,
     policy: str | None = None,
+    keep_failures: bool = False,
 ) -> list[dict[str, Any]]:
     """:func:`collect_one` for every job, here (``workers <= 1``) or in ``workers`` spawned processes;
     the summaries in the order they finish (each also handed to ``on_summary`` as it arrives)."""
@@ -130,11 +133,12 @@ def run_jobs(
 
     if workers <= 1:
         for job in jobs:
-            _done(collect_one(job, str(parts_dir), env_kwargs, keep_unverified, policy))
+            _done(collect_one(job, str(parts_dir), env_kwargs, keep_unverified, policy, keep_failures))
         return summaries
     with process_pool(workers) as pool:
         futures = [
-            pool.submit(collect_one, job, str(parts_dir), env_kwargs, keep_unverified, policy) for job in jobs
+            pool.submit(collect_one, job, str(parts_dir), env_kwargs, keep_unverified, policy, keep_failures)
+            for job in jobs
         ]
         for fut in as_completed(futures):
             _done(fut.result())

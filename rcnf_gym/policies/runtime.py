@@ -162,6 +162,11 @@ class LearnedPolicy:
         self._last = np.zeros(ACTION_DIM, np.float32)
         self._checked_task = False
 
+    def restart(self, obs: dict | None = None, info: dict | None = None) -> None:
+        """Act afresh from the scene as it is now (after a recovery handler homed the arm): forget
+        the frame history and the chunk in progress; the episode's seed and its noise go on."""
+        self._robot_state, self._points, self._plan, self._planned_at = [], [], None, 0
+
     @property
     def done(self) -> bool:
         """True once the env's success check has held (the episode is over, as in LIBERO's evaluation)."""

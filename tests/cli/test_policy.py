@@ -138,3 +138,57 @@ def test_the_policy_drives_a_real_libero_scene(book_env, policy_run):
         assert book_env.action_space.contains(action)
         obs, _, _, _, info = book_env.step(action)
     assert np.isfinite(obs["robot_state"]).all() and not policy.done
+
+
+@pytest.mark.slow
+def test_policy_benchmark_records_real_rollouts_labelled_by_the_env(tmp_path, policy_run, capsys):
+    """A real LIBERO rollout of the (untrained, so failing) policy: kept, labelled a failure by the
+    env's own predicate, run to the task's horizon, in the benchmark layout."""
+    import h5py
+
+    from rcnf_gym.constants import HORIZON
+    from rcnf_gym.data.episodes import episode_index, file_attrs
+
+    out = tmp_path / "rollouts.h5"
+    args = ["build-benchmark", "--policy", str(policy_run), "--tasks", "5", "--episodes", "1"]
+    assert main([*args, "--workers", "1", "--out", str(out), "--no-progress"]) == 0
+    attrs = file_attrs(out)
+    assert attrs["benchmark"] == "policy-rollouts" and attrs["benchmark_split"] == "test"
+    ((name, episode),) = episode_index(out).items()
+    assert episode["init_state_id"] == 40 and episode["success"] is False
+    assert "policy not done after 520 steps" in episode["reason"]
+    with h5py.File(out) as f:
+        group = f["episodes"][name]
+        assert len(group["actions"]) == HORIZON and not group["is_success"][()].any()
+        assert "anomaly_label" not in group
+    assert (
+        "| 5: pick up the book and place it in the back compartment of the caddy | 0 | 1 | 0.00 |"
+        in capsys.readouterr().out
+    )
+
+
+def test_a_policy_and_the_experts_do_not_share_a_file(tmp_path, policy_run):
+    experts = write_demos(tmp_path / "experts.h5", length=10, tasks=(BOOK,))
+    with pytest.raises(WrongFileKindError, match="the scripted experts' episodes"):
+        main(
+            ["collect", "--policy", str(policy_run), "--tasks", "5", "--episodes", "1", "--out", str(experts)]
+        )
+    policy_file = write_demos(
+        tmp_path / "policy.h5", length=10, tasks=(BOOK,), attrs={"policy_sha256": "ab" * 32}
+    )
+    with pytest.raises(WrongFileKindError, match="a trained policy's episodes"):
+        main(["collect", "--tasks", "5", "--episodes", "1", "--out", str(policy_file)])
+    with pytest.raises(WrongFileKindError, match="rollouts of another policy"):
+        main(
+            [
+                "collect",
+                "--policy",
+                str(policy_run),
+                "--tasks",
+                "5",
+                "--episodes",
+                "1",
+                "--out",
+                str(policy_file),
+            ]
+        )

@@ -30,7 +30,12 @@ def pid_then_sleep(folder: str, item: object = None) -> None:
 
 
 def collect_one_standin(
-    job, parts_dir: str, env_kwargs: dict, keep_unverified: bool = False, policy: str | None = None
+    job,
+    parts_dir: str,
+    env_kwargs: dict,
+    keep_unverified: bool = False,
+    policy: str | None = None,
+    keep_failures: bool = False,
 ) -> dict:
     """Stands in for :func:`rcnf_gym.data.worker.collect_one` (same arguments), without a scene."""
     _report(parts_dir)
