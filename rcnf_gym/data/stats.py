@@ -157,10 +157,9 @@ def file_report(path: str | Path, by_task: bool = False) -> str:
 
 def plot_t_anomaly(path: str | Path, out: str | Path) -> Path:
     """Histogram of t_anomaly per anomaly type (compartments pooled), one panel each."""
-    import matplotlib
+    from rcnf_gym.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     values: dict[str, list[int]] = defaultdict(list)
     for r in benchmark_rows(path):
@@ -172,9 +171,4 @@ def plot_t_anomaly(path: str | Path, out: str | Path) -> Path:
     for ax, (kind, ts) in zip(axes[0], sorted(values.items()), strict=True):
         ax.hist(ts, bins=20, color="tab:red", alpha=0.8)
         ax.set(title=f"{kind} ({len(ts)} episodes)", xlabel="t_anomaly (frame)", ylabel="episodes")
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

@@ -38,10 +38,9 @@ def load_episode(path: str | Path, episode: int | str) -> tuple[str, dict[str, A
 
 def plot_episode(name: str, episode: dict[str, Any], out: str | Path) -> Path:
     """Object heights, gripper opening, phases and anomaly label over time, saved as a PNG."""
-    import matplotlib
+    from rcnf_gym.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     attrs = episode["attrs"]
     t = np.arange(len(episode["actions"]))
@@ -79,12 +78,7 @@ def plot_episode(name: str, episode: dict[str, Any], out: str | Path) -> Path:
     axes[2].set_xlabel("frame")
     kind = attrs.get("anomaly_type") or "normal"
     fig.suptitle(f"{name}: {attrs.get('prompt', '')}\n{kind}, success={attrs.get('success')}", fontsize=9)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def render_frames(episode: dict[str, Any], every: int = 10, size: int = 256) -> list[np.ndarray]:

@@ -172,10 +172,9 @@ def plot_rollout_scores(
 ) -> Path:
     """Score minus threshold over time for up to ``per_group`` successes (top) and failures
     (bottom); the threshold is the line at 0 and each episode's first alarm is marked."""
-    import matplotlib
+    from rcnf_gym.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
     for ax, success in zip(axes, (True, False), strict=True):
@@ -192,12 +191,7 @@ def plot_rollout_scores(
         )
     axes[-1].set_xlabel("step (dotted: threshold, dot: first alarm, grey: window warm-up)")
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def evaluate_failure_prediction(

@@ -138,10 +138,9 @@ def write_report(
 
 def plot_score_curves(episodes: Sequence[EpisodeScores], out: str | Path, title: str, warmup: int) -> Path:
     """Score over time for a few episodes, ``t_anomaly`` (dashed) and the threshold (dotted) marked."""
-    import matplotlib
+    from rcnf_gym.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     kinds = list(dict.fromkeys(e.anomaly or "normal" for e in episodes))
     fig, axes = plt.subplots(len(kinds), 1, figsize=(9, 2.4 * len(kinds)), sharex=True, squeeze=False)
@@ -158,19 +157,14 @@ def plot_score_curves(episodes: Sequence[EpisodeScores], out: str | Path, title:
         ax.set_ylabel(ANOMALY_TITLES.get(kind, kind), fontsize=8)
     axes[-1, 0].set_xlabel("frame (dashed: t_anomaly, dotted: threshold, grey: window warm-up)")
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_roc_pr(scored: Mapping[str, Sequence[EpisodeScores]], out: str | Path) -> Path:
     """ROC and PR curves per anomaly type, one line per detector (scikit-learn's curves)."""
-    import matplotlib
+    from rcnf_gym.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     from sklearn.metrics import precision_recall_curve, roc_curve
 
     kinds = sorted({e.anomaly for eps in scored.values() for e in eps if e.anomaly})
@@ -192,11 +186,7 @@ def plot_roc_pr(scored: Mapping[str, Sequence[EpisodeScores]], out: str | Path) 
         axes[1, j].set_xlabel("recall")
         axes[1, j].set_ylabel("precision")
         axes[0, j].legend(fontsize=7)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
 
 
 def plot_per_task_auc(
@@ -207,10 +197,9 @@ def plot_per_task_auc(
 ) -> Path:
     """Per-task frame ROC-AUC of ``detectors`` side by side, from an evaluation's ``results.json``:
     one panel per anomaly type, one group of bars per task (its index), one bar per detector."""
-    import matplotlib
+    from rcnf_gym.plotting import pyplot, save_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     from rcnf_gym.envs.tasks import find_task
     from rcnf_gym.errors import BadValueError
@@ -243,9 +232,4 @@ def plot_per_task_auc(
         ax.set_xticks(x, [str(index(t)) for t in tasks])
     axes[-1, 0].set_xlabel("task")
     axes[0, 0].legend(ncol=len(detectors), fontsize=8, loc="upper center")
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)

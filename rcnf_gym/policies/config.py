@@ -63,7 +63,7 @@ class PolicyConfig:
 class PolicyTraining:
     """How to train: epochs, batch size, learning rate, weight decay, seed, device."""
 
-    epochs: int = 60
+    epochs: int = 40
     batch_size: int = 256
     lr: float = 1e-3
     weight_decay: float = 1e-4

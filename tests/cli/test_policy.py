@@ -192,3 +192,24 @@ def test_a_policy_and_the_experts_do_not_share_a_file(tmp_path, policy_run):
                 str(policy_file),
             ]
         )
+
+
+def test_live_evaluation_checks_the_policy_first(tmp_path, policy_run):
+    from episode_files import fit_mahalanobis
+
+    det = fit_mahalanobis(tmp_path / "maha")
+    args = [
+        "evaluate",
+        "--detectors",
+        str(det.parent),
+        "--out",
+        str(tmp_path / "e"),
+        "--policy",
+        str(policy_run),
+    ]
+    with pytest.raises(ConflictingOptionsError, match="--policy applies with --live only"):
+        main(args)
+    with pytest.raises(ValueError, match="trained on tasks .* not task 0"):
+        main([*args, "--live", "--tasks", "0"])
+    with pytest.raises(ConflictingOptionsError, match="--wrong-task is driven by the variant tasks' experts"):
+        main([*args, "--live", "--tasks", "5", "--wrong-task"])
