@@ -27,6 +27,7 @@ nav:
       - Monitoring and recovery: monitoring.md
       - Detectors: detectors.md
       - Deployment: deployment.md
+      - A learned policy in the loop: policies.md
       - Data format: data.md
       - Evaluation: evaluation.md
       - Extending: extending.md
@@ -51,6 +52,7 @@ nav:
       - Wrappers: api/wrappers.md
       - Monitoring core: api/monitoring.md
       - Detectors: api/detectors.md
+      - Policies: api/policies.md
       - Data: api/data.md
       - Evaluation: api/eval.md
       - Experiments: api/experiments.md

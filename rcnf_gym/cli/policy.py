@@ -68,7 +68,7 @@ def run_train_policy(args: argparse.Namespace) -> int:
             out, rollouts, tasks, args.val_episodes, "val", args.workers, progress=not args.no_progress
         )
         table = success_table(rollouts)
-        (out / "val_success.md").write_text(table + "\n")
+        write_text_atomic(out / "val_success.md", table + "\n")
         print(f"success on the validation init states ({report['kept']} episodes in {rollouts}):")
         print(table)
     return 0

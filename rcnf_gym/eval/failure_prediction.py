@@ -170,8 +170,9 @@ def failure_table(results: Mapping[str, Mapping[str, Any]]) -> str:
 def plot_rollout_scores(
     episodes: Sequence[RolloutScores], out: str | Path, title: str, warmup: int, per_group: int = 8
 ) -> Path:
-    """Score minus threshold over time for up to ``per_group`` successes (top) and failures
-    (bottom); the threshold is the line at 0 and each episode's first alarm is marked."""
+    """Score minus threshold over time (a symmetric log axis) for up to ``per_group`` successes
+    (top) and failures (bottom); the threshold is the line at 0 and each episode's first alarm is
+    marked."""
     from rcnf_gym.plotting import pyplot, save_figure
 
     plt = pyplot()
@@ -184,6 +185,9 @@ def plot_rollout_scores(
             t = first_alarm(e.scores, e.threshold, warmup)
             if t >= 0:
                 ax.plot([t], [e.margin()[t]], marker="o", color=line.get_color(), markersize=4)
+        margins = np.concatenate([np.abs(e.margin()) for e in group]) if group else np.ones(1)
+        # symmetric log: scores of one detector range over orders of magnitude between episodes
+        ax.set_yscale("symlog", linthresh=max(1e-3, 0.1 * float(np.median(margins))))
         ax.axhline(0.0, color="k", linestyle=":", linewidth=1)
         ax.axvspan(0, warmup, color="0.9")
         ax.set_ylabel(
