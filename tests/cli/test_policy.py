@@ -213,3 +213,31 @@ def test_live_evaluation_checks_the_policy_first(tmp_path, policy_run):
         main([*args, "--live", "--tasks", "0"])
     with pytest.raises(ConflictingOptionsError, match="--wrong-task is driven by the variant tasks' experts"):
         main([*args, "--live", "--tasks", "5", "--wrong-task"])
+
+
+@pytest.mark.slow
+def test_the_live_runner_drives_the_book_scene_with_the_policy(tmp_path, policy_run):
+    """``run_live`` with a :class:`PolicyFactory`: the policy acts in a real sub-env every step, every
+    frame is scored, and its failed normal episode is left out with the reason."""
+    from episode_files import fit_mahalanobis
+
+    from rcnf_gym.data.collect import EpisodeJob
+    from rcnf_gym.detectors import load
+    from rcnf_gym.eval.live import run_live
+    from rcnf_gym.policies import PolicyFactory
+
+    detector = load(fit_mahalanobis(tmp_path / "maha", tasks=(BOOK,)))
+    job = EpisodeJob(5, 40, 8_050_000)
+    _, episodes = run_live(
+        {"maha": detector},
+        [job],
+        num_envs=1,
+        policy_factory=PolicyFactory(policy_run),
+        max_steps=60,
+        vectorization="sync",
+        progress=False,
+    )
+    (episode,) = episodes
+    assert episode.length == 60 and len(episode.scores["maha"]) == 60
+    assert type(episode.policy).__name__ == "LearnedPolicy" and not episode.kept
+    assert "policy not done after 60 steps" in episode.reason
