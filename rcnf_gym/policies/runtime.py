@@ -95,12 +95,8 @@ class TrainedPolicy:
         self.config = PolicyConfig.from_dict(dict(ckpt["config"]))
         self.vocabulary: list[str] = list(ckpt["vocabulary"])
         self.num_points = int(ckpt["num_points"])
-        self.mean = np.asarray(
-            ckpt["mean"].numpy() if hasattr(ckpt["mean"], "numpy") else ckpt["mean"], np.float32
-        )
-        self.scale = np.asarray(
-            ckpt["scale"].numpy() if hasattr(ckpt["scale"], "numpy") else ckpt["scale"], np.float32
-        )
+        self.mean = np.asarray(ckpt["mean"], np.float32)  # a CPU tensor or an array
+        self.scale = np.asarray(ckpt["scale"], np.float32)
         self.history = list(ckpt.get("history", []))
         self.where = where
         self.net = build_network(self.config, int(ckpt["obs_dim"]), len(self.vocabulary))
@@ -117,6 +113,8 @@ class TrainedPolicy:
         policy was not trained on it."""
         from rcnf_gym.envs.tasks import task_by_index, task_spec
 
+        if isinstance(task, str) and task in self.vocabulary:  # a name as trained (a user's own task too)
+            return self.vocabulary.index(task)
         spec = task_by_index(task) if isinstance(task, int | np.integer) else task_spec(task)
         if spec.name not in self.vocabulary:
             raise ValueError(
