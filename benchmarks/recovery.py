@@ -516,9 +516,7 @@ def main() -> None:
     if args.policy:
         from rcnf_gym.policies import load_policy
 
-        trained = load_policy(args.policy)
-        for task in tasks:
-            trained.task_id(task)  # a task it was not trained on: refused before any episode
+        load_policy(args.policy).check_fits(tasks)  # a task it was not trained on: refused before any episode
     meta = {
         "detector": origin,
         "policy": args.policy or "scripted experts",

@@ -139,14 +139,7 @@ def _policy_factory(args: argparse.Namespace) -> Any:
             "--wrong-task is driven by the variant tasks' experts; leave out --policy (or --wrong-task)"
         )
     factory = PolicyFactory(args.policy)
-    trained = factory.trained()
-    for task in _tasks(args.tasks):
-        trained.task_id(task)
-    if args.num_points != trained.num_points:
-        raise ValueError(
-            f"the policy at {trained.where!r} was trained on {trained.num_points} points a frame; "
-            f"--num-points is {args.num_points}"
-        )
+    factory.trained().check_fits(_tasks(args.tasks), args.num_points)
     return factory
 
 

@@ -141,15 +141,8 @@ def collect_with_policy(
     from rcnf_gym.policies.runtime import load_policy, policy_file
 
     env_kwargs = dict(env_kwargs or {})
-    trained = load_policy(policy)
-    for task in dict.fromkeys(j.task_index for j in jobs):
-        trained.task_id(task)
     num_points = int(env_kwargs.get("num_points", NUM_POINTS))
-    if num_points != trained.num_points:
-        raise ValueError(
-            f"the policy at {trained.where!r} was trained on {trained.num_points} points a frame; "
-            f"the env would give {num_points} (--num-points {trained.num_points})"
-        )
+    load_policy(policy).check_fits((j.task_index for j in jobs), num_points)
     check_append_compatible(
         out,
         kind=str(file_attrs.get("benchmark", DEMONSTRATIONS)),

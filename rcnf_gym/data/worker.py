@@ -97,7 +97,6 @@ def collect_one(
     summary = {**asdict(job), "name": job.name, "success": success, "reason": reason, "length": length}
     if policy and episode is not None:
         summary["policy_success"] = bool(episode["attrs"]["success"])
-        summary["policy_reason"] = episode["attrs"]["reason"]
     if job.anomaly:
         summary["verified"] = verified
         summary["anomaly_type"] = (

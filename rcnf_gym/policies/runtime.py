@@ -18,6 +18,7 @@ LIBERO evaluation ends an episode on success, and from then on the policy holds 
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +123,17 @@ class TrainedPolicy:
                 f"{self.vocabulary}, not task {spec.index} ({spec.name})"
             )
         return self.vocabulary.index(spec.name)
+
+    def check_fits(self, tasks: Iterable[int | str], num_points: int | None = None) -> None:
+        """Refuse, before any rollout, tasks the policy was not trained on and an env whose frames
+        hold another number of points (``None``: not checked)."""
+        for task in dict.fromkeys(tasks):
+            self.task_id(task)
+        if num_points is not None and int(num_points) != self.num_points:
+            raise ValueError(
+                f"the policy at {self.where!r} was trained on {self.num_points} points a frame; "
+                f"the env would give {num_points} (--num-points {self.num_points})"
+            )
 
     def for_task(self, task: int | str, seed: int | None = None) -> LearnedPolicy:
         """A fresh episode policy for ``task``."""

@@ -60,7 +60,9 @@ def train_policy(
     import torch
     from tqdm import tqdm
 
+    from rcnf_gym.data.parts import write_text_atomic
     from rcnf_gym.detectors.base import atomic_torch_save
+    from rcnf_gym.envs.adapter import ROBOT_STATE_DIM
     from rcnf_gym.errors import check_device
 
     config = config or PolicyConfig()
@@ -86,7 +88,7 @@ def train_policy(
         "training": asdict(training),
         "vocabulary": train.vocabulary,
         "obs_dim": int(train.features.shape[1]),
-        "num_points": int((train.features.shape[1] // config.frames - 16) // 2),
+        "num_points": int((train.features.shape[1] // config.frames - ROBOT_STATE_DIM) // 2),
         "mean": torch.from_numpy(mean),
         "scale": torch.from_numpy(scale),
         "data": str(data),
@@ -158,8 +160,6 @@ def train_policy(
     bar.close()
     net.cpu().eval()
     path = atomic_torch_save({**meta, "model": net.state_dict(), "history": history}, out / POLICY_FILE)
-    from rcnf_gym.data.parts import write_text_atomic
-
     write_text_atomic(out / "train_log.json", json.dumps(history, indent=1) + "\n")
     log(f"policy of {len(train.vocabulary)} task(s), {train.episodes} episodes, {len(train)} steps -> {path}")
     return path
