@@ -1,4 +1,4 @@
-"""``LiberoEnv``: any of the ten LIBERO-10 tasks as one ``gymnasium.Env``.
+"""``LiberoEnv``: any task of LIBERO's suites (LIBERO-10 by default) as one ``gymnasium.Env``.
 
 Observations hold the robot state and the object point sets the detectors read; ``info`` holds
 the privileged state the scripted experts and the anomaly wrappers read.
@@ -8,6 +8,7 @@ the privileged state the scripted experts and the anomaly wrappers read.
 >>> obs, info = env.reset(seed=0)  # doctest: +SKIP
 >>> obs["points"].shape, obs["robot_state"].shape  # doctest: +SKIP
 ((64, 2), (16,))
+>>> env = gym.make("Libero-v0", suite="libero_spatial", task=3)  # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from rcnf_gym.constants import HORIZON, NUM_POINTS
+from rcnf_gym.constants import NUM_POINTS
 from rcnf_gym.envs.adapter import ROBOT_STATE_DIM, collision_geoms_of_body, eef_position, geom_ids
 from rcnf_gym.envs.base import RobotPointEnv
 from rcnf_gym.envs.checks import checked_action, checked_init_state_id
@@ -29,6 +30,7 @@ from rcnf_gym.envs.libero_scene import (
     seeded_global_numpy,
 )
 from rcnf_gym.envs.points import GeometryPointSource, PointLayout, SegmentationPointSource, split_points
+from rcnf_gym.envs.suites import suite_task
 from rcnf_gym.envs.tasks import TaskSpec, resolve_task
 
 FINGER_GEOMS = (
@@ -46,18 +48,23 @@ NOOP_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)  # hold the pos
 
 
 class LiberoEnv(RobotPointEnv):
-    """A LIBERO-10 scene with OSC_POSE actions and point-set observations.
+    """A LIBERO scene with OSC_POSE actions and point-set observations.
 
     Args:
-        task: index 0-9, LIBERO task name, or language prompt.
+        task: an index, LIBERO task name, or language prompt: of LIBERO-10 (or any task by name or
+            prompt, :func:`~rcnf_gym.envs.tasks.resolve_task`) without ``suite``, of ``suite`` with it.
+        suite: one of :data:`~rcnf_gym.envs.suites.SUITES` (``libero_spatial``, ``libero_object``,
+            ``libero_goal``, ``libero_10``, ``libero_90``); ``task`` then indexes that suite.
         point_source: ``"geometry"`` (projected collision-geom grid, no rendering) or
             ``"segmentation"`` (grid-sampled MuJoCo segmentation masks).
         num_points: N, split evenly over the task's objects of interest.
         include_rgb: add the upright agentview image as ``obs["rgb"]``.
         camera_name, camera_height, camera_width: the camera the points and images come from.
         render_mode: ``None`` or ``"rgb_array"`` (the agentview camera).
-        horizon: ``truncated`` after this many steps (lerobot/OpenVLA's libero_10 horizon); ``None``
-            leaves it to a ``TimeLimit`` wrapper (as ``gym.make`` adds from the registered spec).
+        horizon: ``truncated`` after this many steps; ``"task"`` the task's own (the horizon OpenVLA
+            evaluates its suite with: 520 LIBERO-10, 220 Spatial, 280 Object, 300 Goal, 400
+            LIBERO-90); ``None`` leaves it to a ``TimeLimit`` wrapper (as ``gym.make("Libero10-v0")``
+            adds from the registered spec).
         terminate_on_success: end the episode when LIBERO's own success predicate holds.
         settle_steps: no-op steps after loading an init state (objects start above their support).
     """
@@ -75,11 +82,14 @@ class LiberoEnv(RobotPointEnv):
         camera_height: int = 128,
         camera_width: int = 128,
         render_mode: str | None = None,
-        horizon: int | None = HORIZON,
+        horizon: int | None | str = "task",
         terminate_on_success: bool = True,
         settle_steps: int = 15,
+        suite: str | None = None,
     ) -> None:
-        self.spec_task: TaskSpec = resolve_task(task)
+        self.spec_task: TaskSpec = resolve_task(task) if suite is None else suite_task(suite, task)
+        if horizon == "task":
+            horizon = self.spec_task.max_steps
         if self.spec_task.family != "libero":
             raise ValueError(f"task={task!r} is a {self.spec_task.family} task; LiberoEnv runs LIBERO tasks")
         if point_source not in POINT_SOURCES:

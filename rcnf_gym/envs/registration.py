@@ -6,6 +6,9 @@ The Fetch family: ``FetchPickPlace-v0`` (:class:`rcnf_gym.envs.fetch_env.FetchPi
 
 ``gym.make("Libero10-v0", task=5)`` builds :class:`rcnf_gym.envs.libero_env.LiberoEnv` behind a
 ``TimeLimit`` of :data:`~rcnf_gym.constants.HORIZON` (520) steps (lerobot/OpenVLA's libero_10 horizon; ``max_episode_steps=`` changes it).
+``gym.make("Libero-v0", suite="libero_spatial", task=3)`` builds any task of LIBERO's five suites
+(:mod:`rcnf_gym.envs.suites`); the env truncates at the task's own horizon (220 Spatial, 280 Object,
+300 Goal, 520 LIBERO-10, 400 LIBERO-90; ``horizon=`` changes it).
 ``LiberoAnomaly-<Name>-v0`` wrap it in :class:`~rcnf_gym.wrappers.AnomalyInjectionWrapper` (same
 kwargs, plus ``anomaly=`` for ``LiberoAnomaly-v0`` and ``anomaly_kwargs=`` for all), one id per
 built-in family; an anomaly that applies to some tasks only builds its :data:`DEFAULT_TASKS` entry.
@@ -56,6 +59,8 @@ def register_envs() -> None:
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs={"horizon": None},
         )
+    if "Libero-v0" not in gym.registry:  # takes suite=; truncates itself at the task's horizon
+        gym.register(id="Libero-v0", entry_point=LIBERO_ENTRY_POINT)
     if "LiberoAnomaly-v0" not in gym.registry:  # takes anomaly=
         gym.register(
             id="LiberoAnomaly-v0",

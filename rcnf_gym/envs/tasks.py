@@ -160,16 +160,24 @@ INDEXED_TASKS: tuple[TaskSpec, ...] = ALL_TASKS + FETCH_TASKS  # position = task
 
 
 def task_by_index(index: int) -> TaskSpec:
-    """Any task by its index: 0-9 LIBERO-10, 10-12 the book variants, 13 Fetch pick-and-place.
+    """Any task by its index: 0-9 LIBERO-10, 10-12 the book variants, 13 Fetch pick-and-place, and
+    the other tasks of LIBERO's suites from 100 on (:mod:`rcnf_gym.envs.suites`).
 
     (:func:`resolve_task` reads a bare index as a LIBERO-10 index; this one reads every index.)
 
     >>> task_by_index(13).family
     'fetch'
     """
-    if isinstance(index, bool) or not 0 <= int(index) < len(INDEXED_TASKS):
+    if isinstance(index, bool):
         raise ValueError(_unknown_task_message(index))
-    return INDEXED_TASKS[int(index)]
+    if 0 <= int(index) < len(INDEXED_TASKS):
+        return INDEXED_TASKS[int(index)]
+    from rcnf_gym.envs.suites import find_suite_task
+
+    spec = find_suite_task(int(index)) if int(index) >= 100 else None
+    if spec is None:
+        raise ValueError(_unknown_task_message(index))
+    return spec
 
 
 def task_spec(task: int | str | TaskSpec) -> TaskSpec:
@@ -205,8 +213,9 @@ def task_names() -> list[str]:
 def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
     """Return the task for an index 0-9, a LIBERO task name or a language prompt.
 
-    The book task's wrong-compartment variants (:data:`BOOK_VARIANTS`) resolve by name or prompt.
-    Anything else raises ``ValueError`` listing the valid tasks.
+    The book task's wrong-compartment variants (:data:`BOOK_VARIANTS`) and every task of LIBERO's
+    suites (:mod:`rcnf_gym.envs.suites`) resolve by name or prompt (a prompt two suites' tasks
+    share is refused with both). Anything else raises ``ValueError`` listing the valid tasks.
     """
     if isinstance(task, TaskSpec):
         return task
@@ -227,6 +236,11 @@ def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
                 spec.prompt.replace(" ", "_"),
             ):
                 return spec
+        from rcnf_gym.envs.suites import find_suite_task
+
+        found = find_suite_task(key)
+        if found is not None:
+            return found
     raise ValueError(_unknown_task_message(task))
 
 
@@ -234,5 +248,6 @@ def _unknown_task_message(task: object) -> str:
     listing = "\n".join(f"  {t.index}: {t.name}  ({t.prompt!r})" for t in INDEXED_TASKS)
     return (
         f"unknown task {task!r}; expected an index 0-9, a LIBERO-10 task name or its prompt "
-        f"(or the name or prompt of a book-task variant, 10-12, or of the Fetch task, 13):\n{listing}"
+        f"(or the name or prompt of a book-task variant, 10-12, of the Fetch task, 13, or of any task of "
+        f"LIBERO's suites: see rcnf_gym.envs.suites, or LiberoEnv(suite=..., task=...)):\n{listing}"
     )
