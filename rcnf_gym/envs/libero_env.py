@@ -119,20 +119,35 @@ class LiberoEnv(RobotPointEnv):
         prepare_environment()
         offscreen = include_rgb or render_mode is not None or point_source == "segmentation"
         self.init_states = load_init_states(self.spec_task)
+        self.libero = self._make_raw_env(offscreen)
+        self.raw_observation: dict[str, np.ndarray] = {}  # what the LIBERO env itself last returned
+        self.num_points = int(num_points)
+        self._bind_scene()
+        self._build_spaces()
+
+    def _make_raw_env(self, offscreen: bool):
+        """The LIBERO ``OffScreenRenderEnv`` this env steps."""
         # robosuite builds an offscreen EGL context whatever ``offscreen`` says: guard it against a fork
-        self.libero = self._gl_context(
+        return self._gl_context(
             lambda: make_raw_env(self.spec_task, offscreen, self.camera_height, self.camera_width)
         )
+
+    # ------------------------------------------------------------------ set-up
+    def _bind_scene(self) -> None:
+        """Take the handles of the raw env's current MuJoCo scene (again after a hard reset)."""
+        import mujoco
+
         self.sim = self.libero.sim
         self.model = self.sim.model._model
         self.snapshot = ModelSnapshot(self.model)
-        self._build_point_source(int(num_points))
+        self._build_point_source(self.num_points)
         self._init_privileged_handles()
+        robot = self.libero.env.robots[0]
+        self._joint_adr = np.asarray(robot._ref_joint_pos_indexes, dtype=int)
+        self._gripper_adr = np.asarray(robot._ref_gripper_joint_pos_indexes, dtype=int)
+        self._eef_site = int(robot.eef_site_id)
+        self._eef_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, robot.robot_model.eef_name)
 
-        self._build_spaces()
-        self._raw_obs: dict[str, np.ndarray] = {}
-
-    # ------------------------------------------------------------------ set-up
     def _build_point_source(self, num_points: int) -> None:
         import mujoco
 
@@ -146,7 +161,6 @@ class LiberoEnv(RobotPointEnv):
             body_ids.append(body_id)
         counts = split_points(num_points, len(body_ids))
         self.layout = PointLayout(self.spec_task.object_names, tuple(body_ids), tuple(counts))
-        self.num_points = num_points
         source_cls = GeometryPointSource if self.point_source_name == "geometry" else SegmentationPointSource
         self.point_source = source_cls(
             self.sim, self.layout, self.camera_name, self.camera_height, self.camera_width
@@ -182,21 +196,48 @@ class LiberoEnv(RobotPointEnv):
         # it from np_random so the same seed gives the same scene, and leave the global state as it was.
         with seeded_global_numpy(int(self.np_random.integers(2**31))):
             self.libero.env.reset()
+        if self.libero.sim is not self.sim:  # a hard reset built a new MuJoCo scene
+            self._bind_scene()
         self._clear_solver_state()
-        self._raw_obs = self.libero.set_init_state(self.init_states[self.init_state_id])
+        self.raw_observation = self.libero.set_init_state(self.init_states[self.init_state_id])
         success = False
         for _ in range(self.settle_steps):
-            self._raw_obs, _, success, _ = self.libero.step(NOOP_ACTION)
+            self.raw_observation, _, success, _ = self.libero.step(NOOP_ACTION)
         if self.settle_steps == 0:
             success = bool(self.libero.check_success())
+        self._read_state()
         if hasattr(self.point_source, "reset"):
             self.point_source.reset()
         return self._first_observation(bool(success))
 
     def _apply(self, action) -> bool:
         act = checked_action(action, 7, "OSC_POSE deltas (6) and gripper (1)")
-        self._raw_obs, _, success, _ = self.libero.step(act)
+        self.raw_observation, _, success, _ = self.libero.step(act)
+        self._read_state()
         return bool(success)
+
+    def _read_state(self) -> None:
+        """Bring MuJoCo's positions up to the current qpos (what every observation reads).
+
+        After a physics step MuJoCo's positions are those of the step's start (one 2 ms substep
+        old); recomputing them (``mj_kinematics`` writes positions only, no solver state, so the
+        physics is unchanged) makes every observation a function of the simulator state: a
+        replayed, restored or rolled-back state gives exactly the observation first seen there.
+        """
+        import mujoco
+
+        mujoco.mj_kinematics(self.model, self.sim.data._data)
+
+    def observe_state(self, state: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """``(obs, info)`` at a flattened sim state (:meth:`get_sim_state`'s layout), as ``step``
+        would have returned them there; the scene is left in that state.
+
+        How recorded demonstrations (``rcnf-gym import-demos``) and rollbacks get their observations.
+        """
+        self._check_open()
+        self.set_sim_state(state)
+        obs, point_info = self._observe()
+        return obs, self._info(bool(self.libero.check_success()), point_info)
 
     def close(self) -> None:
         if not getattr(self, "_closed", True) and getattr(self, "libero", None) is not None:
@@ -250,8 +291,16 @@ class LiberoEnv(RobotPointEnv):
         return np.asarray(self.libero.get_sim_state())
 
     def set_sim_state(self, state: np.ndarray) -> None:
-        self.libero.set_state(np.asarray(state))
+        state = np.asarray(state, dtype=np.float64)
+        expected = self.get_sim_state().shape
+        if state.shape != expected:
+            raise ValueError(
+                f"sim state of shape {state.shape}; the {self.spec_task.name} scene's is {expected} "
+                "(time, qpos, qvel): is the state from another task's scene or another LIBERO version?"
+            )
+        self.libero.set_state(state)
         self.sim.forward()
+        self._read_state()
 
     # ------------------------------------------------------------------ helpers
     def render_camera(self) -> np.ndarray:
@@ -262,8 +311,20 @@ class LiberoEnv(RobotPointEnv):
         return np.ascontiguousarray(frame[::-1])
 
     def robot_state(self) -> np.ndarray:
-        """Joint positions 7, gripper qpos 2, eef position 3, eef quaternion xyzw 4, as float32."""
-        return np.concatenate([np.asarray(self._raw_obs[k], dtype=np.float32) for k in ROBOT_STATE_KEYS])
+        """Joint positions 7, gripper qpos 2, eef position 3, eef quaternion xyzw 4, as float32.
+
+        robosuite's ``robot0_joint_pos``, ``robot0_gripper_qpos``, ``robot0_eef_pos`` and
+        ``robot0_eef_quat`` (:data:`ROBOT_STATE_KEYS`), read from the simulator's current positions.
+        """
+        data = self.sim.data._data
+        w, x, y, z = data.xquat[self._eef_body]
+        parts = (
+            data.qpos[self._joint_adr],
+            data.qpos[self._gripper_adr],
+            data.site_xpos[self._eef_site],
+            (x, y, z, w),
+        )
+        return np.concatenate([np.asarray(p, dtype=np.float32) for p in parts])
 
     def object_poses(self) -> dict[str, np.ndarray]:
         """World pose ``(x, y, z, qx, qy, qz, qw)`` of every object and fixture in the scene."""

@@ -21,7 +21,13 @@ EVERY_TASK = [(suite, k) for suite in SUITES for k in range(len(suite_task_names
 
 def test_every_suite_has_libero_s_task_count_and_unique_indices():
     counts = {suite: len(suite_task_names(suite)) for suite in SUITES}
-    assert counts == {"libero_spatial": 10, "libero_object": 10, "libero_goal": 10, "libero_10": 10, "libero_90": 90}
+    assert counts == {
+        "libero_spatial": 10,
+        "libero_object": 10,
+        "libero_goal": 10,
+        "libero_10": 10,
+        "libero_90": 90,
+    }
     indices = [suite_task(suite, k).index for suite, k in EVERY_TASK]
     assert len(set(indices)) == len(indices) == 130
 
@@ -31,7 +37,12 @@ def test_libero_10_keeps_its_table_and_other_suites_are_numbered_by_suite():
     spatial = suite_task("libero_spatial", 7)
     assert spatial.index == 107 and spatial.suite == "libero_spatial" and spatial.max_steps == 220
     assert task_by_index(107) == spatial
-    assert suite_task("libero_90", "STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_left_compartment_of_the_caddy").index == 10
+    assert (
+        suite_task(
+            "libero_90", "STUDY_SCENE1_pick_up_the_book_and_place_it_in_the_left_compartment_of_the_caddy"
+        ).index
+        == 10
+    )
     assert {t.max_steps for t in suite_tasks("libero_goal")} == {SUITE_HORIZONS["libero_goal"]}
 
 
@@ -55,7 +66,9 @@ def test_bddl_without_a_goal_or_objects_is_refused():
 
 def test_tasks_resolve_by_suite_index_name_and_prompt():
     by_name = resolve_task("KITCHEN_SCENE3_turn_on_the_stove")
-    assert by_name.suite == "libero_90" and by_name.index == 400 + suite_task_names("libero_90").index(by_name.name)
+    assert by_name.suite == "libero_90" and by_name.index == 400 + suite_task_names("libero_90").index(
+        by_name.name
+    )
     assert resolve_task("put the wine bottle on the rack").suite == "libero_goal"
     assert suite_task("libero_object", "3") == suite_task("libero_object", 3)
     assert resolve_task(5) == LIBERO10_TASKS[5]  # a bare index stays LIBERO-10's
@@ -94,7 +107,9 @@ def _check_task(suite: str, k: int, steps: int = 20) -> None:
         env.close()
 
 
-@pytest.mark.parametrize("suite, k", [("libero_spatial", 4), ("libero_object", 0), ("libero_goal", 5), ("libero_90", 40)])
+@pytest.mark.parametrize(
+    "suite, k", [("libero_spatial", 4), ("libero_object", 0), ("libero_goal", 5), ("libero_90", 40)]
+)
 def test_a_task_of_each_suite_passes_check_env_and_steps(suite, k):
     _check_task(suite, k)
 
