@@ -38,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog=PROG, description=OVERVIEW, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
     data.add_collect_parser(sub)
+    data.add_import_demos_parser(sub)
     data.add_build_benchmark_parser(sub)
     train.add_train_parser(sub)
     train.add_calibrate_parser(sub)

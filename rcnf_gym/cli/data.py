@@ -103,7 +103,7 @@ def demo_splits(spec: str) -> list[str]:
 def add_collect_parser(sub: Any) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "collect",
-        help="1. expert demonstrations (successful episodes) to an HDF5 file",
+        help="1. expert demonstrations (successful episodes) to HDF5",
         description=run_collect.__doc__ + " Resumable: a killed run keeps its finished episodes; run "
         "it again to go on. Adding to an existing --out checks it holds demonstrations of the same points.",
     )
@@ -137,6 +137,54 @@ def add_collect_parser(sub: Any) -> argparse.ArgumentParser:
     add_env_arguments(p)
     add_progress(p)
     p.set_defaults(func=run_collect)
+    return p
+
+
+# ----------------------------------------------------------------------------- import-demos
+DEFAULT_IMPORTED = "data/libero_human_demos.h5"
+
+
+def run_import_demos(args: argparse.Namespace) -> int:
+    """Import LIBERO's own demonstration files (one HDF5 a task, robomimic layout: data/demo_<k>/
+    states, actions) as rcnf-gym demonstrations: every recorded state is set in the real scene and
+    observed there (robot state, points, object poses), success is LIBERO's check after the last
+    action, and splits come from a permutation seeded by --split-seed (train 30 : val 4 : calib1 3 :
+    calib2 3). train, calibrate and evaluate then read --out as any demonstrations file."""
+    from rcnf_gym.data.episodes import DEMONSTRATIONS, check_append_compatible
+    from rcnf_gym.data.libero_import import import_libero_demos
+
+    output_file(args.out)
+    check_append_compatible(
+        args.out, kind=DEMONSTRATIONS, num_points=args.num_points, point_source=args.point_source
+    )
+    env_kwargs = {"point_source": args.point_source, "num_points": args.num_points}
+    report = import_libero_demos(args.files, args.out, env_kwargs, args.split_seed, not args.no_progress)
+    print_collect_report(report, args.out)
+    return 0
+
+
+def add_import_demos_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "import-demos",
+        help="1. LIBERO's demonstration files (robomimic HDF5) as demos",
+        description=run_import_demos.__doc__ + " Resumable: a killed run keeps the demonstrations it "
+        "finished; run it again to go on.",
+    )
+    p.add_argument(
+        "files", nargs="+", metavar="FILE.hdf5", help="LIBERO demonstration files (<task>_demo.hdf5)"
+    )
+    p.add_argument(
+        "--out", default=DEFAULT_IMPORTED, help=f"demonstrations file (default: {DEFAULT_IMPORTED})"
+    )
+    p.add_argument(
+        "--split-seed",
+        type=int,
+        default=0,
+        help="seed of the permutation the splits are cut from (default: 0)",
+    )
+    add_env_arguments(p)
+    add_progress(p)
+    p.set_defaults(func=run_import_demos)
     return p
 
 

@@ -83,6 +83,21 @@ def suite_task_names(suite: str) -> tuple[str, ...]:
     return tuple(namespace["libero_task_map"][suite])
 
 
+def bddl_declared(text: str) -> dict[str, str]:
+    """Every fixture and object a BDDL problem declares, name -> category.
+
+    >>> bddl_declared("(:fixtures main_table - table) (:objects bowl_1 bowl_2 - bowl)")
+    {'main_table': 'table', 'bowl_1': 'bowl', 'bowl_2': 'bowl'}
+    """
+    categories = {}
+    for section in ("fixtures", "objects"):
+        match = re.search(rf"\(:{section}(.*?)\)", text, flags=re.S)
+        if match:
+            for names, category in re.findall(r"((?:\w+\s+)+)-\s+(\w+)", match.group(1)):
+                categories.update(dict.fromkeys(names.split(), category))
+    return categories
+
+
 def parse_bddl_goal(text: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """``(objects, fixtures)`` of interest of a BDDL problem, from its goal predicates.
 
@@ -92,12 +107,7 @@ def parse_bddl_goal(text: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     >>> parse_bddl_goal(bddl)
     (('bowl_1', 'plate_1', 'cabinet_1'), ('plate_1', 'cabinet_1'))
     """
-    categories = {}
-    for section in ("fixtures", "objects"):
-        match = re.search(rf"\(:{section}(.*?)\)", text, flags=re.S)
-        if match:
-            for names, category in re.findall(r"((?:[\w]+\s+)+)-\s+(\w+)", match.group(1)):
-                categories.update(dict.fromkeys(names.split(), category))
+    categories = bddl_declared(text)
     goal = re.search(r"\(:goal(.*)", text, flags=re.S)
     if goal is None:
         raise ValueError("the BDDL problem has no (:goal ...) section")

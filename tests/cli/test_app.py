@@ -104,6 +104,7 @@ def test_the_help_lists_the_pipeline_in_order_on_one_screen():
     commands = list(parser._subparsers._group_actions[0].choices)
     pipeline = [
         "collect",
+        "import-demos",
         "build-benchmark",
         "train",
         "calibrate",
@@ -133,7 +134,7 @@ def test_every_long_command_takes_no_progress_and_one_workers_default():
 
     parser = build_parser()
     subs = parser._subparsers._group_actions[0].choices
-    for name in ("collect", "build-benchmark", "train", "evaluate", "demo", "train-policy"):
+    for name in ("collect", "import-demos", "build-benchmark", "train", "evaluate", "demo", "train-policy"):
         dests = {a.dest: a for a in subs[name]._actions}
         assert "no_progress" in dests, name
         if "workers" in dests:
