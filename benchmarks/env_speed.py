@@ -1,9 +1,11 @@
 """Steps/s of LiberoEnv (geometry and segmentation points) against the raw LIBERO env, per task.
 
+A task is a LIBERO-10 index or ``SUITE:K``, task K of one of LIBERO's suites (``libero_spatial:0``).
+
 Both are stepped with the same random actions, in alternating blocks in one process so that
 machine noise hits them alike; the figure that matters is the ratio. Also the mean reset time.
 
-    python benchmarks/env_speed.py [--tasks 0 5] [--steps 200]
+    python benchmarks/env_speed.py [--tasks 0 5 libero_spatial:0] [--steps 200]
 
 Writes benchmarks/results/env_speed.{json,md}.
 """
@@ -21,20 +23,27 @@ from tqdm import tqdm
 
 from rcnf_gym.envs.libero_env import NOOP_ACTION, LiberoEnv
 from rcnf_gym.envs.libero_scene import load_init_states, make_raw_env
-from rcnf_gym.envs.tasks import LIBERO10_TASKS
+from rcnf_gym.envs.suites import suite_task
+from rcnf_gym.envs.tasks import LIBERO10_TASKS, TaskSpec
 
 OUT = Path(__file__).parent / "results"
 
 
-def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
-    spec = LIBERO10_TASKS[index]
+def task_of(text: str) -> TaskSpec:
+    """A LIBERO-10 index, or SUITE:K."""
+    suite, _, k = text.rpartition(":")
+    return suite_task(suite, int(k)) if suite else LIBERO10_TASKS[int(k)]
+
+
+def bench_task(spec: TaskSpec, steps: int, block: int, resets: int) -> dict:
+    index = spec.index
     raw = make_raw_env(spec, offscreen=False)
     raw.env.reset()
     raw.set_init_state(load_init_states(spec)[0])
     for _ in range(15):
         raw.step(NOOP_ACTION)
-    geometry = LiberoEnv(task=index, horizon=None)
-    segmentation = LiberoEnv(task=index, point_source="segmentation", horizon=None)
+    geometry = LiberoEnv(task=spec.name, horizon=None)
+    segmentation = LiberoEnv(task=spec.name, point_source="segmentation", horizon=None)
     for env in (geometry, segmentation):
         env.reset(seed=0, options={"init_state_id": 0})
     actions = np.random.default_rng(index).uniform(-0.3, 0.3, (steps, 7))
@@ -50,6 +59,7 @@ def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
     calls = 1000
     t0 = time.perf_counter()
     for _ in range(calls):
+        geometry._read_state()  # positions brought up to the stepped state
         _, point_info = geometry._observe()
         geometry._info(False, point_info)
     added_s = (time.perf_counter() - t0) / calls
@@ -57,6 +67,7 @@ def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
         env.close()
     return {
         "task": index,
+        "suite": spec.suite,
         "raw_steps_per_s": 1 / per_step["raw"],
         "geometry_steps_per_s": 1 / per_step["geometry"],
         "segmentation_steps_per_s": 1 / per_step["segmentation"],
@@ -71,6 +82,7 @@ def bench_task(index: int, steps: int, block: int, resets: int) -> dict:
 def to_markdown(rows: list[dict]) -> str:
     columns = {
         "task": lambda r: str(r["task"]),
+        "suite": lambda r: r.get("suite", "libero_10"),
         "raw LIBERO steps/s": lambda r: f"{r['raw_steps_per_s']:.1f}",
         "geometry steps/s": lambda r: f"{r['geometry_steps_per_s']:.1f}",
         "geometry overhead": lambda r: f"{100 * r['geometry_overhead']:+.1f}%",
@@ -88,14 +100,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--tasks", type=int, nargs="*", default=list(range(10)))
+    parser.add_argument("--tasks", type=task_of, nargs="*", default=list(LIBERO10_TASKS))
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--block", type=int, default=25)
     parser.add_argument("--resets", type=int, default=10)
     args = parser.parse_args()
     rows = [
-        bench_task(i, args.steps, args.block, args.resets)
-        for i in tqdm(args.tasks, desc="tasks", unit="task")
+        bench_task(spec, args.steps, args.block, args.resets)
+        for spec in tqdm(args.tasks, desc="tasks", unit="task")
     ]
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "env_speed.json").write_text(json.dumps(rows, indent=2))

@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     from libero.libero.envs import OffScreenRenderEnv
 
     from rcnf_gym.detectors import load
-    from rcnf_gym.envs.from_libero import from_libero
+    from rcnf_gym.envs import from_libero
     from rcnf_gym.experts import make_expert
     from rcnf_gym.wrappers import RCNFMonitorWrapper
 

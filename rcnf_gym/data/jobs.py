@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from rcnf_gym.data.episodes import episode_name
-from rcnf_gym.envs.tasks import ALL_TASKS, FETCH_TASKS, INDEXED_TASKS, LIBERO10_TASKS, resolve_task
+from rcnf_gym.envs.suites import SUITES, suite_task, suite_tasks
+from rcnf_gym.envs.tasks import ALL_TASKS, FETCH_TASKS, LIBERO10_TASKS, resolve_task, task_by_index
 
 SPLITS: dict[str, list[int]] = {
     "train": list(range(0, 30)),
@@ -66,14 +67,16 @@ class EpisodeJob:
 
 
 def parse_tasks(spec: str | Sequence[str]) -> list[int]:
-    """``"all"`` (the ten LIBERO-10 tasks), ``"all+variants"``, ``"fetch"`` (Fetch pick-and-place), or
-    indices/names/prompts, comma-separated.
+    """``"all"`` (the ten LIBERO-10 tasks), ``"all+variants"``, ``"fetch"`` (Fetch pick-and-place), a
+    suite name (all its tasks), ``SUITE:K``, or indices/names/prompts, comma-separated.
 
-    Indices run over :data:`~rcnf_gym.envs.tasks.INDEXED_TASKS`: 0-9 for LIBERO-10, 10-12 for the
-    book task's variants, 13 for Fetch.
+    Indices are those of :func:`~rcnf_gym.envs.tasks.task_by_index`: 0-9 for LIBERO-10, 10-12 for
+    the book task's variants, 13 for Fetch, 100 on for LIBERO's suites.
 
     >>> parse_tasks("5,10"), parse_tasks("all")[-1], len(parse_tasks("all+variants")), parse_tasks("fetch")
     ([5, 10], 9, 13, [13])
+    >>> parse_tasks("libero_spatial:3,104"), len(parse_tasks("libero_object"))
+    ([103, 104], 10)
     """
     items = [spec] if isinstance(spec, str) else list(spec)
     out: list[int] = []
@@ -86,8 +89,13 @@ def parse_tasks(spec: str | Sequence[str]) -> list[int]:
                 out += [t.index for t in ALL_TASKS]
             elif part == "fetch":
                 out += [t.index for t in FETCH_TASKS]
-            elif part.isdigit() and int(part) < len(INDEXED_TASKS):
-                out.append(INDEXED_TASKS[int(part)].index)
+            elif part.isdigit():
+                out.append(task_by_index(int(part)).index)
+            elif part in SUITES:
+                out += [t.index for t in suite_tasks(part)]
+            elif part.partition(":")[0] in SUITES and part.partition(":")[2].isdigit():
+                suite, _, k = part.partition(":")
+                out.append(suite_task(suite, int(k)).index)
             elif part:
                 out.append(resolve_task(part).index)
     return list(dict.fromkeys(out))

@@ -163,7 +163,7 @@ def task_by_index(index: int) -> TaskSpec:
     """Any task by its index: 0-9 LIBERO-10, 10-12 the book variants, 13 Fetch pick-and-place, and
     the other tasks of LIBERO's suites from 100 on (:mod:`rcnf_gym.envs.suites`).
 
-    (:func:`resolve_task` reads a bare index as a LIBERO-10 index; this one reads every index.)
+    (:func:`resolve_task` reads a bare index below 100 as a LIBERO-10 index; this one reads every index.)
 
     >>> task_by_index(13).family
     'fetch'
@@ -211,7 +211,8 @@ def task_names() -> list[str]:
 
 
 def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
-    """Return the task for an index 0-9, a LIBERO task name or a language prompt.
+    """Return the task for an index 0-9 (or a suite task's global index, 100 on), a LIBERO task
+    name or a language prompt.
 
     The book task's wrong-compartment variants (:data:`BOOK_VARIANTS`) and every task of LIBERO's
     suites (:mod:`rcnf_gym.envs.suites`) resolve by name or prompt (a prompt two suites' tasks
@@ -225,6 +226,12 @@ def resolve_task(task: int | str | TaskSpec) -> TaskSpec:
         index = int(task)
         if 0 <= index < len(LIBERO10_TASKS):
             return LIBERO10_TASKS[index]
+        if index >= 100:  # a suite task's global index (Spatial 100-109, Object 200-209, ...)
+            from rcnf_gym.envs.suites import find_suite_task
+
+            found = find_suite_task(index)
+            if found is not None:
+                return found
         raise ValueError(_unknown_task_message(task))
     if isinstance(task, str):
         key = task.strip()

@@ -1,4 +1,5 @@
-"""Privileged-state scripted experts for every LIBERO-10 task, the book task's variants and Fetch.
+"""Privileged-state scripted experts for every LIBERO-10 task, the book task's variants, Fetch, and
+LIBERO-Spatial's and LIBERO-Object's tasks.
 
 >>> from rcnf_gym.experts import make_expert
 >>> expert = make_expert(5, seed=0)  # doctest: +SKIP
@@ -32,12 +33,15 @@ EXPERTS: dict[int, str] = {
     12: "rcnf_gym.experts.book:BookExpert",
     9: "rcnf_gym.experts.microwave:MicrowaveExpert",
     13: "rcnf_gym.experts.fetch:FetchExpert",
+    **{k: "rcnf_gym.experts.spatial:BowlOnPlateExpert" for k in range(100, 110)},  # LIBERO-Spatial
+    **{k: "rcnf_gym.experts.basket:ObjectBasketExpert" for k in range(200, 210)},  # LIBERO-Object
 }
 
 
 def make_expert(task: int | str, seed: int | None = None) -> Expert:
     """The scripted expert of a task: an index over every task (0-9 LIBERO-10, 10-12 the book
-    variants, 13 Fetch; :func:`~rcnf_gym.envs.tasks.task_by_index`), a task name or a prompt."""
+    variants, 13 Fetch, 100-109 Spatial, 200-209 Object; :func:`~rcnf_gym.envs.tasks.task_by_index`),
+    a task name or a prompt."""
     spec = task_spec(task)
     module_name, class_name = EXPERTS[spec.index].split(":")
     cls = getattr(import_module(module_name), class_name)

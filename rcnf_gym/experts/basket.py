@@ -1,4 +1,4 @@
-"""Two objects into the basket (LIBERO-10 tasks 0, 1 and 7).
+"""Objects into the basket: two (LIBERO-10 tasks 0, 1 and 7), or one (LIBERO-Object, 200-209).
 
 Each object is picked top-down from a safe height (cans by the body, any finger axis; flat boxes
 across their short side, a box turned over the basket to lie along its longer interior side),
@@ -12,6 +12,11 @@ neighbours (milk and juice cartons, ketchup, the basket itself): the descent is 
 the hand is 20 cm wide along the finger axis. Targets that depend on an object are computed
 from the live scene when the expert first reaches them, so the second object's grasp sees where
 it really is once the first one has been moved.
+
+LIBERO-Object's scenes are LIBERO-10's living room on the floor: the same basket and groceries
+0.437 m lower, the robot's base at (-0.60, 0) instead of (-0.51, 0). :class:`ObjectBasketExpert`
+is this expert with its heights shifted by that much; a tall item (a bottle, a carton) is carried
+high enough for its bottom to clear the basket's walls.
 """
 
 from __future__ import annotations
@@ -41,9 +46,10 @@ FINGER_BOTTOM = -0.009
 class Item:
     """A graspable object (origin at its centre) and how to hold it."""
 
-    kind: str  # "can" or "box"
+    kind: str  # "can" (any finger axis) or "box" (fingers across the short side)
     grasp_dz: float  # grip site above the origin
     close_steps: int
+    below: float = 0.0  # the item's bottom below its origin (what hangs under the grip when carried)
 
 
 ITEMS: dict[str, Item] = {
@@ -51,6 +57,13 @@ ITEMS: dict[str, Item] = {
     "tomato_sauce_1": Item("can", 0.014, 10),
     "cream_cheese_1": Item("box", 0.001, 10),
     "butter_1": Item("box", 0.001, 10),
+    # LIBERO-Object's other groceries: bottles and cartons held above their middle
+    "salad_dressing_1": Item("can", 0.025, 10, below=0.073),
+    "bbq_sauce_1": Item("can", 0.020, 10, below=0.055),
+    "ketchup_1": Item("can", 0.025, 10, below=0.072),
+    "milk_1": Item("can", 0.020, 10, below=0.070),
+    "orange_juice_1": Item("can", 0.020, 10, below=0.070),
+    "chocolate_pudding_1": Item("box", 0.002, 10, below=0.013),
 }
 
 # neighbours the hand must clear: footprint (xy half-sizes in the object frame, or a disc's radius) and
@@ -63,11 +76,16 @@ OBSTACLES: dict[str, tuple[tuple[float, float] | float, float]] = {
     "ketchup_1": (0.034, 0.073),
     "orange_juice_1": (0.038, 0.062),
     "milk_1": (0.038, 0.062),
+    "salad_dressing_1": (0.031, 0.073),
+    "bbq_sauce_1": (0.027, 0.052),
+    "chocolate_pudding_1": ((0.041, 0.023), 0.014),
     "basket_1": ((0.080, 0.087), 0.146),
 }
 
 # grip-site height at release: fingertips 1.3 cm above the basket walls (top 0.573-0.578)
 RELEASE_SITE = 0.600
+WALL_TOP = 0.578  # the basket walls' top in the living room
+WALL_CLEARANCE = 0.03  # a carried item's bottom above the walls
 SLOT = np.array([0.027, 0.027])  # the two objects at basket centre +- SLOT (world frame, basket yaw 90 deg)
 
 
@@ -133,7 +151,7 @@ class _Held:
         self.goal_yaw = 0.0  # hand yaw over the slot
         self.goal_offset = np.zeros(2)  # site minus object in xy, over the slot
 
-    def measure(self, obs: dict, info: dict, turn_box: bool) -> None:
+    def measure(self, obs: dict, info: dict, turn_box: bool, robot_base_xy: tuple[float, float]) -> None:
         """Record the grip; plan the wrist turn that lays a box's long axis along the basket's (body x)."""
         pos, quat = eef_pose(obs)
         pose = np.asarray(info["object_poses"][self.name], dtype=np.float64)
@@ -148,7 +166,7 @@ class _Held:
             turn = min(
                 (base + k * np.pi for k in (-1, 0, 1)),
                 key=lambda t: (
-                    abs(predict_joint7(q7, pos[:2], hand_yaw, goal, hand_yaw + t, ROBOT_BASE_XY))
+                    abs(predict_joint7(q7, pos[:2], hand_yaw, goal, hand_yaw + t, robot_base_xy))
                     + 0.2 * abs(t)
                 ),
             )
@@ -175,6 +193,8 @@ class BasketExpert(Expert):
 
     task_indices: ClassVar[tuple[int, ...]] = (0, 1, 7)
     safe_height: ClassVar[float] = 0.68
+    floor: ClassVar[float] = 0.0  # the scene's height against the living room's
+    robot_base_xy: ClassVar[tuple[float, float]] = ROBOT_BASE_XY
 
     def sample_params(self, rng: np.random.Generator) -> dict[str, Any]:
         params = super().sample_params(rng)
@@ -187,9 +207,9 @@ class BasketExpert(Expert):
         )
         return params
 
-    def objects(self) -> tuple[str, str]:
-        names = [n for n in self.task.object_names if n in ITEMS]
-        return names[0], names[1]
+    def objects(self) -> tuple[str, ...]:
+        """The task's items, in the order the task names them (two in LIBERO-10, one in LIBERO-Object)."""
+        return tuple(n for n in self.task.object_names if n in ITEMS)
 
     # ------------------------------------------------------------------ plan
     def plan(self, obs: dict, info: dict) -> list[Stage]:
@@ -249,14 +269,14 @@ class BasketExpert(Expert):
         best = None
         for yaw in yaws:
             yaw = _wrap(yaw)
-            q7_grasp = predict_joint7(q7, eef, hand_yaw_now, pose[:2], yaw, ROBOT_BASE_XY)
+            q7_grasp = predict_joint7(q7, eef, hand_yaw_now, pose[:2], yaw, self.robot_base_xy)
             if item.kind == "can":
-                q7_goal = predict_joint7(q7_grasp, pose[:2], yaw, basket, yaw, ROBOT_BASE_XY)
+                q7_goal = predict_joint7(q7_grasp, pose[:2], yaw, basket, yaw, self.robot_base_xy)
             else:  # the box turns over the basket by its smaller option, whichever keeps joint 7 central
                 turn = _wrap(_yaw_of(np.asarray(info["object_poses"][BASKET][3:7])) - _box_yaw(pose[3:7]))
                 q7_goal = min(
                     (
-                        predict_joint7(q7_grasp, pose[:2], yaw, basket, yaw + t, ROBOT_BASE_XY)
+                        predict_joint7(q7_grasp, pose[:2], yaw, basket, yaw + t, self.robot_base_xy)
                         for t in (turn, turn - np.pi, turn + np.pi)
                     ),
                     key=abs,
@@ -285,8 +305,9 @@ class BasketExpert(Expert):
     def _pick_and_drop(self, name: str, k: int, slot: np.ndarray) -> list[Stage]:
         p = self.params
         speed = p["speed"]
-        carry = p["carry_height"]
         item = ITEMS[name]
+        floor = self.floor
+        carry = max(p["carry_height"] + floor, WALL_TOP + floor + WALL_CLEARANCE + item.grasp_dz + item.below)
         grasp = _Lazy(lambda obs, info: self._grasp(name, k, obs, info))
         held = _Held(name)
         offset = np.asarray(p["approach_offset"])
@@ -313,13 +334,14 @@ class BasketExpert(Expert):
 
         def over_slot(obs: dict, info: dict) -> tuple[np.ndarray, np.ndarray]:
             if held.offset is None:
-                held.measure(obs, info, turn_box=item.kind == "box")
+                held.measure(obs, info, turn_box=item.kind == "box", robot_base_xy=self.robot_base_xy)
             xy = goal_xy(info)
             return np.array([xy[0], xy[1], carry]), top_down_quat(held.goal_yaw)
 
         def release_pose(obs: dict, info: dict) -> tuple[np.ndarray, np.ndarray]:
             xy = goal_xy(info)
-            return np.array([xy[0], xy[1], RELEASE_SITE + p["release_extra"]]), top_down_quat(held.goal_yaw)
+            release = RELEASE_SITE + floor + p["release_extra"]
+            return np.array([xy[0], xy[1], release]), top_down_quat(held.goal_yaw)
 
         hold = _Lazy(lambda obs, info: eef_pose(obs))
         up = _Lazy(lambda obs, info: (np.array([*eef_pose(obs)[0][:2], carry]), eef_pose(obs)[1]))
@@ -338,3 +360,15 @@ class BasketExpert(Expert):
             Stage("release", hold, OPEN, steps=8, obj=name),
             Stage("retreat", up, OPEN, max_speed=speed, tolerance=0.015, max_steps=30),
         ]
+
+
+OBJECT_SCENE_FLOOR = -0.437  # LIBERO-Object's basket origin (-0.005) against the living room's (0.432)
+
+
+class ObjectBasketExpert(BasketExpert):
+    """LIBERO-Object (tasks 200-209): the one named grocery into the basket, on the floor scene."""
+
+    task_indices: ClassVar[tuple[int, ...]] = tuple(range(200, 210))
+    safe_height: ClassVar[float] = 0.68 + OBJECT_SCENE_FLOOR
+    floor: ClassVar[float] = OBJECT_SCENE_FLOOR
+    robot_base_xy: ClassVar[tuple[float, float]] = (-0.60, 0.0)

@@ -1,14 +1,17 @@
-"""The basket expert: two objects into the basket (tasks 0, 1 and 7).
+"""The basket expert: two objects into the basket (tasks 0, 1 and 7), and one on LIBERO-Object's
+floor scene (tasks 200-209).
 
-The default tests run one real LIBERO episode per task (a scene build ~7-10 s, an episode
-~15-25 s); the sweeps over the 50 init states are ``slow``.
+The default tests run one real LIBERO episode per LIBERO-10 task (a scene build ~7-10 s, an episode
+~15-25 s) and two LIBERO-Object ones (a flat box and the tallest bottle); the sweeps over the 50
+init states are ``slow``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from expert_rollouts import assert_sweep_succeeds, collapse, first_and_prefix
+from expert_rollouts import assert_sweep_succeeds, collapse, first_and_prefix, run_episode, sweep
+from expert_rollouts import make_task_env as make_scene
 
 from rcnf_gym.envs.tasks import resolve_task
 from rcnf_gym.experts import make_expert
@@ -18,6 +21,8 @@ TASKS = (0, 1, 7)
 MAX_EXPERT_STEPS = 470
 PREFIX = 100
 ONE_OBJECT = ["approach", "grasp", "lift", "transport", "place", "release", "retreat"]
+OBJECT_TASKS = tuple(range(200, 210))  # LIBERO-Object
+OBJECT_MAX_EXPERT_STEPS = 270  # LIBERO-Object's horizon is 280, and 10 idle steps read the success
 
 
 @pytest.fixture(scope="module", params=TASKS, ids=[f"task{t}" for t in TASKS])
@@ -75,3 +80,26 @@ def test_restart_with_both_objects_in_the_basket_plans_nothing_more():
     info["object_poses"][second] = [0.3, -0.1, 0.9, 1.0, 0.0, 0.0, 0.0]  # out of the basket again
     stages = expert.plan({}, info)
     assert stages and {s.obj for s in stages if s.obj} == {second}
+
+
+@pytest.mark.parametrize("task", [208, 202], ids=["chocolate_pudding", "salad_dressing"])
+def test_one_grocery_into_the_basket_on_the_floor_scene(task):
+    env = make_scene(task)
+    try:
+        ep = run_episode(env, task, init_state_id=0, seed=0)
+    finally:
+        env.close()
+    assert ep["done"] and ep["steps"] <= OBJECT_MAX_EXPERT_STEPS, ep["steps"]
+    assert ep["success"], f"task {task}: LIBERO's In(item, basket) false after release, retreat and idling"
+    assert collapse(ep["phases"]) == ONE_OBJECT
+    grasped = {o for o, p in zip(ep["objects"], ep["phases"], strict=True) if p == "grasp"}
+    assert grasped == {resolve_task(task).object_names[0]}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", OBJECT_TASKS)
+def test_libero_object_success_rate_over_all_init_states(task):
+    results = sweep(task)
+    failed = {i: r["steps"] for i, r in results.items() if not r["success"]}
+    assert len(failed) <= 1, f"task {task}: failed init states (expert steps) {failed}"  # >= 98%
+    assert max(r["steps"] for r in results.values()) <= OBJECT_MAX_EXPERT_STEPS

@@ -9,18 +9,18 @@ import itertools
 
 import numpy as np
 
-from rcnf_gym.envs.tasks import ALL_TASKS
+from rcnf_gym.envs.tasks import task_by_index
 from rcnf_gym.experts import make_expert
 
 IDLE_STEPS = 10  # steps after the expert is done, before LIBERO's success is read
-HORIZON = 520
 
 
 def make_task_env(task: int):
-    """A real LIBERO scene for ``task`` (also the book variants) that keeps running after success."""
+    """A real LIBERO scene for ``task`` (any index of ``task_by_index``: the book variants, the suites)
+    that keeps running after success."""
     from rcnf_gym.envs.libero_env import LiberoEnv
 
-    return LiberoEnv(task=ALL_TASKS[task].name, terminate_on_success=False)
+    return LiberoEnv(task=task_by_index(task).name, terminate_on_success=False)
 
 
 def run_episode(env, task: int, init_state_id: int, seed: int, max_steps: int | None = None) -> dict:
@@ -31,9 +31,9 @@ def run_episode(env, task: int, init_state_id: int, seed: int, max_steps: int | 
     predicate after the idle steps, for an expert that finished.
     """
     obs, info = env.reset(seed=seed, options={"init_state_id": init_state_id})
-    expert = make_expert(ALL_TASKS[task].name, seed=seed)
+    expert = make_expert(task_by_index(task).name, seed=seed)
     actions, phases, objects = [], [], []
-    limit = HORIZON if max_steps is None else max_steps
+    limit = task_by_index(task).max_steps if max_steps is None else max_steps
     while len(actions) < limit:
         action = expert(obs, info)
         if expert.done:

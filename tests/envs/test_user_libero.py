@@ -19,7 +19,7 @@ def _raw_env(suite="libero_spatial", k=2, **kwargs):
 
 @pytest.fixture(scope="module")
 def user_env():
-    from rcnf_gym.envs.from_libero import from_libero
+    from rcnf_gym.envs import from_libero
 
     raw, spec = _raw_env(hard_reset=False)
     env = from_libero(raw, settle_steps=15)
@@ -63,7 +63,7 @@ def test_observes_exactly_as_libero_env_on_the_same_seed_and_actions(user_env):
 
 
 def test_a_hard_resetting_env_is_followed_to_its_new_scene():
-    from rcnf_gym.envs.from_libero import from_libero
+    from rcnf_gym.envs import from_libero
 
     raw, _ = _raw_env("libero_object", 0)  # LIBERO's default: a new MuJoCo scene at every reset
     env = from_libero(raw)
@@ -80,7 +80,7 @@ def test_a_hard_resetting_env_is_followed_to_its_new_scene():
 
 
 def test_the_task_is_checked_against_the_env_s_bddl(user_env):
-    from rcnf_gym.envs.from_libero import from_libero
+    from rcnf_gym.envs import from_libero
 
     env, raw, spec = user_env
     with pytest.raises(ValueError, match="but the LIBERO env runs"):

@@ -1,0 +1,172 @@
+"""LIBERO-Spatial (tasks 100-109): the black bowl, wherever it starts, onto the plate.
+
+The ten tasks differ only in where ``akita_black_bowl_1`` starts (between the plate and the
+ramekin, on the cookie box, in the cabinet's top drawer, on the stove ...); the plate is on the
+table. The bowl is picked by its near rim, as the LIBERO-10 drawer expert picks the same bowl
+(fingers along world x, the pads 3 cm above the bowl's bottom), lifted straight up to a carry height
+above everything it starts on, carried over the plate and released with its bottom just above the
+plate, so that LIBERO's ``On(bowl, plate)`` (contact, origins within 3 cm in xy) holds once it
+settles.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from rcnf_gym.experts.base import Expert
+from rcnf_gym.experts.drawer import PRE_GRASP, RIM_GRASP, SLOW_LIFT
+from rcnf_gym.experts.primitives import CLOSE, OPEN, Stage, fixed, top_down_quat
+from rcnf_gym.experts.stove import Move
+
+BOWL = "akita_black_bowl_1"
+PLATE = "plate_1"
+SPATIAL_TASKS = tuple(range(100, 110))
+CARRY_Z = 1.15  # grip site while carrying: the bowl's bottom clears the ramekin, cookie box and stove
+CARRY_ABOVE_START = 0.12  # ... and at least this far above where the bowl starts (cabinet top, drawer)
+RELEASE_ABOVE_PLATE = 0.022  # bowl bottom above the plate's origin at release
+# a descent that stalls this close to its target has arrived: the fingers rest on the rim or the
+# bowl on the plate (waiting for the last millimetres would spend LIBERO-Spatial's 220 steps)
+STALL = 0.016
+OUTER_FINGER = 0.087  # the outer finger's distance from the bowl's axis in a rim grasp
+# the four rim grasps, the near rim (towards the robot) first: direction from the bowl's axis to
+# the pinched wall, and the hand's yaw (fingers along that direction)
+RIM_SIDES = (
+    (np.array([-1.0, 0.0]), np.pi / 2),
+    (np.array([1.0, 0.0]), np.pi / 2),
+    (np.array([0.0, -1.0]), 0.0),
+    (np.array([0.0, 1.0]), 0.0),
+)
+IGNORED = ("plate_1", "main_table", "floor")  # below the fingers' reach at a rim grasp
+# a neighbour's half-extent in the table plane (the cabinet and stove are wide; SMALL for the rest)
+FOOTPRINT = {"wooden_cabinet_1": 0.12, "flat_stove_1": 0.10, "cookies_1": 0.05}
+SMALL = 0.03
+# the grip site reaches no farther than this in world x at the bowl's height (the far rim of a
+# bowl near the table's far edge is out of reach: the arm stops ~4 cm short of it)
+REACH_X = 0.15
+ENOUGH = 0.10  # a finger this far from every neighbour is clear
+
+
+def rim_side(bowl: str, info: dict) -> tuple[np.ndarray, float]:
+    """Of the rim grasps the arm can reach, the one whose outer finger is farthest from every
+    neighbour's footprint; the near rim (first of :data:`RIM_SIDES`) when it is clear."""
+    centre = np.asarray(info["object_poses"][bowl][:2])
+    reachable = [s for s in RIM_SIDES if centre[0] - RIM_GRASP[0] * s[0][0] <= REACH_X] or list(RIM_SIDES)
+    others = [
+        (name, np.asarray(p[:2]))
+        for name, p in info["object_poses"].items()
+        if name != bowl
+        and name not in IGNORED
+        # what the bowl stands on or in (the cabinet's top or drawer, the stove) is below the fingers
+        and np.linalg.norm(np.asarray(p[:2]) - centre) > FOOTPRINT.get(name, SMALL)
+    ]
+
+    def clearance(side: np.ndarray) -> float:
+        finger = centre + OUTER_FINGER * side
+        nearest = min(
+            (float(np.linalg.norm(o - finger)) - FOOTPRINT.get(name, SMALL) for name, o in others),
+            default=np.inf,
+        )
+        return min(nearest, ENOUGH)  # past ENOUGH the first side wins: the near rim reaches best
+
+    return max(reachable, key=lambda s: clearance(s[0]))
+
+
+class BowlOnPlateExpert(Expert):
+    """Rim grasp of the black bowl, a vertical lift, release over the plate (LIBERO-Spatial)."""
+
+    task_indices = SPATIAL_TASKS
+    safe_height = CARRY_Z
+
+    def sample_params(self, rng: np.random.Generator) -> dict[str, Any]:
+        params = super().sample_params(rng)
+        params.update(
+            {
+                "speed": float(rng.uniform(0.85, 1.0)),  # LIBERO-Spatial's 220 steps leave little room
+                "close_steps": int(rng.integers(12, 16)),
+                "release_steps": int(rng.integers(8, 13)),
+                "release_offset": rng.uniform(-0.006, 0.006, 2).round(5).tolist(),
+                "carry_z": float(CARRY_Z + rng.uniform(-0.01, 0.02)),
+            }
+        )
+        return params
+
+    def plan(self, obs: dict, info: dict) -> list[Stage]:
+        p = self.params
+        speed, slow = p["speed"], 0.5 * p["speed"]
+        side, yaw = rim_side(BOWL, info)
+        down = top_down_quat(yaw)
+        rim = np.array([*(-RIM_GRASP[0] * side), RIM_GRASP[2]])  # the pinched wall, from the bowl origin
+        bowl = np.asarray(info["object_poses"][BOWL][:3])
+        plate = np.asarray(info["object_poses"][PLATE][:3])
+        carry_z = max(p["carry_z"], bowl[2] + RIM_GRASP[2] + CARRY_ABOVE_START)
+        # the wall is ~4 mm thick: keep the approach offset small across it
+        across = np.array([*(1.0 - 0.6 * np.abs(side)), 1.0])
+        grasp = bowl + rim + np.asarray(p["approach_offset"]) * across
+        goal = plate[:2] + np.asarray(p["release_offset"])
+        release = np.array([*(goal + rim[:2]), plate[2] + RELEASE_ABOVE_PLATE + RIM_GRASP[2]])
+
+        def at(xyz: np.ndarray, z: float | None = None) -> np.ndarray:
+            return np.array([xyz[0], xyz[1], xyz[2] if z is None else z])
+
+        return [
+            Move(
+                "approach", fixed(at(grasp, carry_z), down), OPEN, tolerance=0.02, max_speed=speed, obj=BOWL
+            ),
+            Move(
+                "approach",
+                fixed(grasp + [0, 0, PRE_GRASP], down),
+                OPEN,
+                tolerance=0.01,
+                max_speed=speed,
+                obj=BOWL,
+            ),
+            Move(
+                "approach",
+                fixed(grasp, down),
+                OPEN,
+                tolerance=0.008,
+                max_speed=slow,
+                stall_tolerance=STALL,
+                obj=BOWL,
+            ),
+            Stage("grasp", fixed(grasp, down), CLOSE, steps=p["close_steps"], obj=BOWL),
+            Move(
+                "lift",
+                fixed(grasp + [0, 0, SLOW_LIFT], down),
+                CLOSE,
+                tolerance=0.008,
+                max_speed=0.4 * speed,
+                obj=BOWL,
+            ),
+            Move("lift", fixed(at(grasp, carry_z), down), CLOSE, tolerance=0.02, max_speed=speed, obj=BOWL),
+            Move(  # down to the usual carry height on the way: high over the plate the arm is stretched out
+                "transport",
+                fixed(at(release, p["carry_z"]), down),
+                CLOSE,
+                tolerance=0.02,
+                max_speed=speed,
+                obj=BOWL,
+            ),
+            Move(
+                "place",
+                fixed(release + [0, 0, PRE_GRASP], down),
+                CLOSE,
+                tolerance=0.012,
+                max_speed=speed,
+                obj=BOWL,
+            ),
+            Move(
+                "place",
+                fixed(release, down),
+                CLOSE,
+                tolerance=0.010,
+                max_steps=60,
+                max_speed=slow,
+                stall_tolerance=STALL,
+                obj=BOWL,
+            ),
+            Stage("release", fixed(release, down), OPEN, steps=p["release_steps"], obj=BOWL),
+            Move("retreat", fixed(release + [0, 0, 0.12], down), OPEN, tolerance=0.02, max_speed=speed),
+        ]

@@ -1,0 +1,66 @@
+"""The LIBERO-Spatial expert (tasks 100-109): the black bowl, wherever it starts, onto the plate.
+
+The default tests run one real LIBERO episode per start that needs its own grasp (on the table, on
+the cabinet's top); the sweep over the 50 init states of every task is ``slow``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from expert_rollouts import collapse, run_episode, sweep
+from expert_rollouts import make_task_env as make_scene
+
+from rcnf_gym.experts import make_expert
+from rcnf_gym.experts.spatial import BOWL, RIM_SIDES, rim_side
+
+MAX_EXPERT_STEPS = 210  # LIBERO-Spatial's horizon is 220, and 10 idle steps read the success
+EXPECTED_PHASES = ["approach", "grasp", "lift", "transport", "place", "release", "retreat"]
+
+
+def _pose(x: float, y: float, z: float = 0.9) -> np.ndarray:
+    return np.array([x, y, z, 0.0, 0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("task", [100, 109])  # between plate and ramekin; on top of the cabinet
+def test_expert_puts_the_bowl_on_the_plate_within_the_horizon(task):
+    env = make_scene(task)
+    try:
+        ep = run_episode(env, task, init_state_id=0, seed=0)
+    finally:
+        env.close()
+    assert ep["done"] and ep["steps"] <= MAX_EXPERT_STEPS, ep["steps"]
+    assert ep["success"], "LIBERO's On(bowl, plate) false after release, retreat and idling"
+    assert collapse(ep["phases"]) == EXPECTED_PHASES
+    assert {o for o, p in zip(ep["objects"], ep["phases"], strict=True) if p == "grasp"} == {BOWL}
+
+
+def test_rim_grasp_prefers_the_near_rim_and_avoids_neighbours():
+    clear = {"object_poses": {BOWL: _pose(-0.05, 0.0), "plate_1": _pose(0.05, 0.2)}}
+    assert rim_side(BOWL, clear) is RIM_SIDES[0]  # the near rim (towards the robot) when clear
+    crowded = {"object_poses": {**clear["object_poses"], "ramekin": _pose(-0.15, 0.0)}}
+    side, _ = rim_side(BOWL, crowded)
+    assert side[0] >= 0.0  # not the rim next to the ramekin
+
+
+def test_rim_grasp_ignores_the_support_and_skips_the_rim_out_of_reach():
+    # the bowl on the cabinet's top: the cabinet is under it, not beside it
+    on_cabinet = {"object_poses": {BOWL: _pose(0.04, -0.26, 1.13), "wooden_cabinet_1": _pose(0.04, -0.26)}}
+    assert rim_side(BOWL, on_cabinet) is RIM_SIDES[0]
+    # near the table's far edge with a neighbour at the near rim: the far rim is out of reach
+    far = {"object_poses": {BOWL: _pose(0.14, 0.0), "cookies_1": _pose(0.0, 0.0)}}
+    side, _ = rim_side(BOWL, far)
+    assert side[0] <= 0.0 and not np.array_equal(side, [1.0, 0.0])
+
+
+def test_params_are_seeded():
+    a, b, c = make_expert(103, seed=3), make_expert(103, seed=3), make_expert(103, seed=4)
+    assert a.params == b.params and a.params != c.params
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", range(100, 110))
+def test_success_rate_over_all_init_states(task):
+    results = sweep(task)
+    failed = {i: r["steps"] for i, r in results.items() if not r["success"]}
+    assert len(failed) <= 2, f"task {task}: failed init states (expert steps) {failed}"  # >= 96%
