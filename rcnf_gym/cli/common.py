@@ -149,6 +149,17 @@ def tasks_of(spec: str) -> list[int]:
     return tasks
 
 
+def expert_tasks_of(spec: str) -> list[int]:
+    """:func:`tasks_of`, each task refused unless a scripted expert drives it
+    (:func:`~rcnf_gym.experts.check_has_expert`), before any episode runs."""
+    from rcnf_gym.experts import check_has_expert
+
+    tasks = tasks_of(spec)
+    for task in tasks:
+        check_has_expert(task)
+    return tasks
+
+
 def print_collect_report(report: dict, out: Any) -> None:
     """What a ``collect`` / ``build-benchmark`` run kept, ran and lost."""
     failures = report["failures"]

@@ -18,6 +18,7 @@ from rcnf_gym.cli.common import (
     add_progress,
     add_workers,
     deprecated,
+    expert_tasks_of,
     nonempty,
     output_file,
     positive_int,
@@ -46,7 +47,7 @@ def run_collect(args: argparse.Namespace) -> int:
             raise ConflictingOptionsError("--split and its deprecated alias --splits: give one")
         args.split = args.splits
     splits = demo_splits(args.split or "all")
-    tasks = tasks_of(args.tasks)
+    tasks = tasks_of(args.tasks) if args.policy is not None else expert_tasks_of(args.tasks)
     if args.out is None:
         args.out = DEFAULT_DEMOS if args.policy is None else DEFAULT_POLICY_DEMOS
     output_file(args.out)
@@ -209,9 +210,8 @@ def benchmark_jobs_of(args: argparse.Namespace) -> tuple[list, str, str]:
     if args.anomalies and args.suite is not None:
         raise ConflictingOptionsError("--anomalies replaces --suite: give one of them")
     suite = args.suite or "paper"
-    jobs = benchmark_jobs(
-        tasks_of(args.tasks), args.episodes, split=args.split, suite=suite, anomalies=args.anomalies
-    )
+    tasks = tasks_of(args.tasks) if getattr(args, "policy", None) else expert_tasks_of(args.tasks)
+    jobs = benchmark_jobs(tasks, args.episodes, split=args.split, suite=suite, anomalies=args.anomalies)
     return jobs, LIBERO_ANOMALY_10, ",".join(args.anomalies) if args.anomalies else suite
 
 

@@ -12,7 +12,8 @@ from __future__ import annotations
 from importlib import import_module
 from typing import TYPE_CHECKING
 
-from rcnf_gym.envs.tasks import task_spec
+from rcnf_gym.envs.tasks import TaskSpec, task_spec
+from rcnf_gym.errors import BadValueError
 
 if TYPE_CHECKING:
     from rcnf_gym.experts.base import Expert
@@ -38,14 +39,35 @@ EXPERTS: dict[int, str] = {
 }
 
 
+def check_has_expert(task: int | str | TaskSpec) -> TaskSpec:
+    """The task's spec if it has a scripted expert, else a :class:`~rcnf_gym.errors.BadValueError`
+    that says which tasks have one and where other tasks' demonstrations come from.
+
+    >>> check_has_expert(300)  # LIBERO-Goal task 0  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    rcnf_gym.errors.BadValueError: task without a scripted expert: got 300, expected ...
+    """
+    spec = task_spec(task)
+    if spec.index not in EXPERTS:
+        raise BadValueError(
+            "task without a scripted expert",
+            spec.index,
+            "0-13 (LIBERO-10, the book variants, Fetch), 100-109 (LIBERO-Spatial) or 200-209 "
+            f"(LIBERO-Object); for {spec.name!r} bring demonstrations in with `rcnf-gym "
+            "import-demos` or collect them with `collect --policy`",
+        )
+    return spec
+
+
 def make_expert(task: int | str, seed: int | None = None) -> Expert:
     """The scripted expert of a task: an index over every task (0-9 LIBERO-10, 10-12 the book
     variants, 13 Fetch, 100-109 Spatial, 200-209 Object; :func:`~rcnf_gym.envs.tasks.task_by_index`),
-    a task name or a prompt."""
-    spec = task_spec(task)
+    a task name or a prompt. A task without an expert (LIBERO-Goal, LIBERO-90) is a ValueError
+    that points to ``import-demos``."""
+    spec = check_has_expert(task)
     module_name, class_name = EXPERTS[spec.index].split(":")
     cls = getattr(import_module(module_name), class_name)
     return cls(task=spec, seed=seed)
 
 
-__all__ = ["EXPERTS", "make_expert"]
+__all__ = ["EXPERTS", "check_has_expert", "make_expert"]

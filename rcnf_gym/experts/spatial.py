@@ -24,11 +24,15 @@ BOWL = "akita_black_bowl_1"
 PLATE = "plate_1"
 SPATIAL_TASKS = tuple(range(100, 110))
 CARRY_Z = 1.15  # grip site while carrying: the bowl's bottom clears the ramekin, cookie box and stove
-CARRY_ABOVE_START = 0.12  # ... and at least this far above where the bowl starts (cabinet top, drawer)
+CARRY_ABOVE_START = 0.10  # ... and at least this far above where the bowl starts (cabinet top, drawer)
+APPROACH_ABOVE_START = 0.08  # the open fingers' tips clear the rim and the drawer's walls
 RELEASE_ABOVE_PLATE = 0.022  # bowl bottom above the plate's origin at release
 # a descent that stalls this close to its target has arrived: the fingers rest on the rim or the
 # bowl on the plate (waiting for the last millimetres would spend LIBERO-Spatial's 220 steps)
 STALL = 0.016
+# a lift that stalls this close to its carry height has arrived: out over the open top drawer
+# (task 104) the stretched-out arm stops 1-2 cm below it, the bowl already 9 cm above the drawer
+LIFT_STALL = 0.03
 OUTER_FINGER = 0.087  # the outer finger's distance from the bowl's axis in a rim grasp
 # the four rim grasps, the near rim (towards the robot) first: direction from the bowl's axis to
 # the pinched wall, and the hand's yaw (fingers along that direction)
@@ -45,6 +49,7 @@ SMALL = 0.03
 # the grip site reaches no farther than this in world x at the bowl's height (the far rim of a
 # bowl near the table's far edge is out of reach: the arm stops ~4 cm short of it)
 REACH_X = 0.15
+GRIP_REACH_X = 0.137  # how far out in x the grip site gets at a rim grasp's height (0.136-0.141)
 ENOUGH = 0.10  # a finger this far from every neighbour is clear
 
 
@@ -101,9 +106,14 @@ class BowlOnPlateExpert(Expert):
         bowl = np.asarray(info["object_poses"][BOWL][:3])
         plate = np.asarray(info["object_poses"][PLATE][:3])
         carry_z = max(p["carry_z"], bowl[2] + RIM_GRASP[2] + CARRY_ABOVE_START)
+        # the approach comes in at the usual carry height: over the open top drawer the bowl's
+        # carry height is at the edge of the arm's reach, where the hand creeps
+        approach_z = max(p["carry_z"], bowl[2] + RIM_GRASP[2] + APPROACH_ABOVE_START)
         # the wall is ~4 mm thick: keep the approach offset small across it
         across = np.array([*(1.0 - 0.6 * np.abs(side)), 1.0])
         grasp = bowl + rim + np.asarray(p["approach_offset"]) * across
+        # a far rim past the grip site's reach is pinched off-centre, from as far out as it gets
+        grasp[0] = min(grasp[0], GRIP_REACH_X)
         goal = plate[:2] + np.asarray(p["release_offset"])
         release = np.array([*(goal + rim[:2]), plate[2] + RELEASE_ABOVE_PLATE + RIM_GRASP[2]])
 
@@ -112,7 +122,12 @@ class BowlOnPlateExpert(Expert):
 
         return [
             Move(
-                "approach", fixed(at(grasp, carry_z), down), OPEN, tolerance=0.02, max_speed=speed, obj=BOWL
+                "approach",
+                fixed(at(grasp, approach_z), down),
+                OPEN,
+                tolerance=0.02,
+                max_speed=speed,
+                obj=BOWL,
             ),
             Move(
                 "approach",
@@ -120,6 +135,7 @@ class BowlOnPlateExpert(Expert):
                 OPEN,
                 tolerance=0.01,
                 max_speed=speed,
+                stall_tolerance=STALL,  # the far rim of a bowl out in the open drawer is at the arm's reach
                 obj=BOWL,
             ),
             Move(
@@ -140,7 +156,15 @@ class BowlOnPlateExpert(Expert):
                 max_speed=0.4 * speed,
                 obj=BOWL,
             ),
-            Move("lift", fixed(at(grasp, carry_z), down), CLOSE, tolerance=0.02, max_speed=speed, obj=BOWL),
+            Move(
+                "lift",
+                fixed(at(grasp, carry_z), down),
+                CLOSE,
+                tolerance=0.02,
+                max_speed=speed,
+                stall_tolerance=LIFT_STALL,
+                obj=BOWL,
+            ),
             Move(  # down to the usual carry height on the way: high over the plate the arm is stretched out
                 "transport",
                 fixed(at(release, p["carry_z"]), down),

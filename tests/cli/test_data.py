@@ -39,6 +39,14 @@ def test_collect_refuses_an_output_that_cannot_be_written(tmp_path, capsys, no_r
         assert err.count("\n") == 1 and f"--out {out}: cannot write output: " in err and message in err, err
 
 
+@pytest.mark.parametrize("command", ["collect", "build-benchmark"])
+def test_a_task_without_an_expert_is_refused_before_any_rollout(tmp_path, capsys, no_rollouts, command):
+    out = str(tmp_path / "out.h5")
+    assert run([command, "--tasks", "5,libero_goal:0", "--episodes", "1", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert "task without a scripted expert: got 300" in err and "import-demos" in err, err
+
+
 def test_collect_will_not_append_other_points_or_to_a_benchmark(tmp_path, no_rollouts):
     demos = write_demos(tmp_path / "demos.h5", num_points=64, splits={"train": 1})
     with pytest.raises(WrongFileKindError, match="holds episodes of 64 points a frame, expected 32"):

@@ -22,11 +22,18 @@ def _pose(x: float, y: float, z: float = 0.9) -> np.ndarray:
     return np.array([x, y, z, 0.0, 0.0, 0.0, 1.0])
 
 
-@pytest.mark.parametrize("task", [100, 109])  # between plate and ramekin; on top of the cabinet
-def test_expert_puts_the_bowl_on_the_plate_within_the_horizon(task):
+@pytest.mark.parametrize(
+    ("task", "init_state_id"),
+    [
+        (100, 0),  # between the plate and the ramekin
+        (109, 0),  # on top of the cabinet
+        (104, 36),  # in the open top drawer, its far rim past the arm's reach
+    ],
+)
+def test_expert_puts_the_bowl_on_the_plate_within_the_horizon(task, init_state_id):
     env = make_scene(task)
     try:
-        ep = run_episode(env, task, init_state_id=0, seed=0)
+        ep = run_episode(env, task, init_state_id=init_state_id, seed=10000 * task + init_state_id)
     finally:
         env.close()
     assert ep["done"] and ep["steps"] <= MAX_EXPERT_STEPS, ep["steps"]
