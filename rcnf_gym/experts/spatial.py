@@ -43,8 +43,10 @@ RIM_SIDES = (
     (np.array([0.0, 1.0]), 0.0),
 )
 IGNORED = ("plate_1", "main_table", "floor")  # below the fingers' reach at a rim grasp
-# a neighbour's half-extent in the table plane (the cabinet and stove are wide; SMALL for the rest)
-FOOTPRINT = {"wooden_cabinet_1": 0.12, "flat_stove_1": 0.10, "cookies_1": 0.05}
+# a neighbour's extent in the table plane: the cabinet's box, from its origin along its own x and
+# y (its base's collision geoms; the drawers open along +y), a radius for the rest (SMALL unless named)
+BOXES = {"wooden_cabinet_1": ((-0.167, 0.145), (-0.154, 0.128))}
+FOOTPRINT = {"flat_stove_1": 0.10, "cookies_1": 0.05}
 SMALL = 0.03
 # the grip site reaches no farther than this in world x at the bowl's height (the far rim of a
 # bowl near the table's far edge is out of reach: the arm stops ~4 cm short of it)
@@ -53,26 +55,38 @@ GRIP_REACH_X = 0.137  # how far out in x the grip site gets at a rim grasp's hei
 ENOUGH = 0.10  # a finger this far from every neighbour is clear
 
 
+def footprint_distance(name: str, pose: np.ndarray, point: np.ndarray) -> float:
+    """How far ``point`` (x, y) is outside a neighbour's footprint in the table plane (0 inside):
+    its box (:data:`BOXES`, turned by its yaw) or its radius (:data:`FOOTPRINT`)."""
+    pose = np.asarray(pose, dtype=float)
+    offset = np.asarray(point, dtype=float) - pose[:2]
+    if name not in BOXES:
+        return max(float(np.linalg.norm(offset)) - FOOTPRINT.get(name, SMALL), 0.0)
+    qx, qy, qz, qw = pose[3:7]
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]])
+    outside = [max(lo - v, 0.0, v - hi) for v, (lo, hi) in zip(local, BOXES[name], strict=True)]
+    return float(np.linalg.norm(outside))
+
+
 def rim_side(bowl: str, info: dict) -> tuple[np.ndarray, float]:
     """Of the rim grasps the arm can reach, the one whose outer finger is farthest from every
     neighbour's footprint; the near rim (first of :data:`RIM_SIDES`) when it is clear."""
     centre = np.asarray(info["object_poses"][bowl][:2])
     reachable = [s for s in RIM_SIDES if centre[0] - RIM_GRASP[0] * s[0][0] <= REACH_X] or list(RIM_SIDES)
     others = [
-        (name, np.asarray(p[:2]))
+        (name, np.asarray(p))
         for name, p in info["object_poses"].items()
         if name != bowl
         and name not in IGNORED
         # what the bowl stands on or in (the cabinet's top or drawer, the stove) is below the fingers
-        and np.linalg.norm(np.asarray(p[:2]) - centre) > FOOTPRINT.get(name, SMALL)
+        and footprint_distance(name, p, centre) > 0.0
     ]
 
     def clearance(side: np.ndarray) -> float:
         finger = centre + OUTER_FINGER * side
-        nearest = min(
-            (float(np.linalg.norm(o - finger)) - FOOTPRINT.get(name, SMALL) for name, o in others),
-            default=np.inf,
-        )
+        nearest = min((footprint_distance(name, p, finger) for name, p in others), default=np.inf)
         return min(nearest, ENOUGH)  # past ENOUGH the first side wins: the near rim reaches best
 
     return max(reachable, key=lambda s: clearance(s[0]))

@@ -12,7 +12,7 @@ from expert_rollouts import collapse, run_episode, sweep
 from expert_rollouts import make_task_env as make_scene
 
 from rcnf_gym.experts import make_expert
-from rcnf_gym.experts.spatial import BOWL, RIM_SIDES, rim_side
+from rcnf_gym.experts.spatial import BOWL, RIM_SIDES, footprint_distance, rim_side
 
 MAX_EXPERT_STEPS = 210  # LIBERO-Spatial's horizon is 220, and 10 idle steps read the success
 EXPECTED_PHASES = ["approach", "grasp", "lift", "transport", "place", "release", "retreat"]
@@ -58,6 +58,30 @@ def test_rim_grasp_ignores_the_support_and_skips_the_rim_out_of_reach():
     far = {"object_poses": {BOWL: _pose(0.14, 0.0), "cookies_1": _pose(0.0, 0.0)}}
     side, _ = rim_side(BOWL, far)
     assert side[0] <= 0.0 and not np.array_equal(side, [1.0, 0.0])
+
+
+def test_rim_grasp_keeps_the_hand_off_the_cabinet_s_face():
+    # the bowl on the table just in front of the cabinet's face (task 106): its centre is 8 cm
+    # outside the cabinet's box, the rim towards the cabinet (-y) puts a finger against it
+    scene = {
+        "object_poses": {
+            BOWL: _pose(0.141, -0.067),
+            "wooden_cabinet_1": _pose(0.031, -0.275),
+            "cookies_1": _pose(0.059, 0.02),
+        }
+    }
+    assert (
+        footprint_distance("wooden_cabinet_1", scene["object_poses"]["wooden_cabinet_1"], [0.141, -0.154])
+        == 0.0
+    )
+    side, _ = rim_side(BOWL, scene)
+    assert side[1] >= 0.0
+    # turned by 90 degrees, the cabinet's box turns with it
+    turned = _pose(0.0, 0.0)
+    turned[3:] = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]
+    assert footprint_distance("wooden_cabinet_1", turned, [0.0, 0.14]) == 0.0  # its x, 14.5 cm deep
+    assert footprint_distance("wooden_cabinet_1", turned, [-0.14, 0.0]) == pytest.approx(0.012)  # its y
+    assert footprint_distance("wooden_cabinet_1", _pose(0.0, 0.0), [-0.14, 0.0]) == 0.0  # unturned
 
 
 def test_params_are_seeded():
