@@ -30,8 +30,9 @@ RELEASE_ABOVE_PLATE = 0.022  # bowl bottom above the plate's origin at release
 # a descent that stalls this close to its target has arrived: the fingers rest on the rim or the
 # bowl on the plate (waiting for the last millimetres would spend LIBERO-Spatial's 220 steps)
 STALL = 0.016
-# a lift that stalls this close to its carry height has arrived: out over the open top drawer
-# (task 104) the stretched-out arm stops 1-2 cm below it, the bowl already 9 cm above the drawer
+# a lift or carry that stalls this close to its target has arrived: out over the open top drawer
+# (task 104) the stretched-out arm stops 1-2 cm below the carry height, the bowl already 9 cm above
+# the drawer; over the plate's far side the wrist turns no farther and the hand stops short
 LIFT_STALL = 0.03
 OUTER_FINGER = 0.087  # the outer finger's distance from the bowl's axis in a rim grasp
 # the four rim grasps, the near rim (towards the robot) first: direction from the bowl's axis to
@@ -51,6 +52,8 @@ SMALL = 0.03
 # the grip site reaches no farther than this in world x at the bowl's height (the far rim of a
 # bowl near the table's far edge is out of reach: the arm stops ~4 cm short of it)
 REACH_X = 0.15
+# ... and no farther than this in |y| low over the plate (the plate's far rim, y 0.25, is out of reach)
+REACH_Y = 0.23
 GRIP_REACH_X = 0.137  # how far out in x the grip site gets at a rim grasp's height (0.136-0.141)
 ENOUGH = 0.10  # a finger this far from every neighbour is clear
 
@@ -71,10 +74,22 @@ def footprint_distance(name: str, pose: np.ndarray, point: np.ndarray) -> float:
 
 
 def rim_side(bowl: str, info: dict) -> tuple[np.ndarray, float]:
-    """Of the rim grasps the arm can reach, the one whose outer finger is farthest from every
-    neighbour's footprint; the near rim (first of :data:`RIM_SIDES`) when it is clear."""
+    """Of the rim grasps the arm can reach, at the bowl and again at the release over the plate,
+    the one whose outer finger is farthest from every neighbour's footprint; the near rim (first of
+    :data:`RIM_SIDES`) when it is clear."""
     centre = np.asarray(info["object_poses"][bowl][:2])
-    reachable = [s for s in RIM_SIDES if centre[0] - RIM_GRASP[0] * s[0][0] <= REACH_X] or list(RIM_SIDES)
+    plate = info["object_poses"].get(PLATE)
+
+    def in_reach(side: np.ndarray) -> bool:  # the hand at the grasp, and at the release over the plate
+        at_grasp = centre - RIM_GRASP[0] * side
+        if at_grasp[0] > REACH_X:
+            return False
+        if plate is None:
+            return True
+        at_release = np.asarray(plate[:2]) - RIM_GRASP[0] * side
+        return bool(at_release[0] <= REACH_X and abs(at_release[1]) <= REACH_Y)
+
+    reachable = [s for s in RIM_SIDES if in_reach(s[0])] or list(RIM_SIDES)
     others = [
         (name, np.asarray(p))
         for name, p in info["object_poses"].items()
@@ -185,6 +200,7 @@ class BowlOnPlateExpert(Expert):
                 CLOSE,
                 tolerance=0.02,
                 max_speed=speed,
+                stall_tolerance=LIFT_STALL,  # over the plate's far side, a fixed wrist stops short
                 obj=BOWL,
             ),
             Move(
@@ -193,6 +209,7 @@ class BowlOnPlateExpert(Expert):
                 CLOSE,
                 tolerance=0.012,
                 max_speed=speed,
+                stall_tolerance=STALL,
                 obj=BOWL,
             ),
             Move(
