@@ -85,13 +85,17 @@ def test_rim_grasp_keeps_the_hand_off_the_cabinet_s_face():
 
 
 def test_rim_grasp_is_in_reach_again_over_the_plate():
-    # a bowl that two rims suit about equally (task 106): the +y rim would put the hand 4.7 cm
-    # beyond the plate's centre at the release, out of the arm's reach at the plate's height
-    poses = {BOWL: _pose(0.143, -0.069), "cookies_1": _pose(0.055, 0.021), "plate_1": _pose(0.047, 0.207)}
-    for cookie_y in (0.015, 0.021, 0.027):  # the near tie broken either way by where the box settled
-        poses["cookies_1"] = _pose(0.055, cookie_y)
-        side, _ = rim_side(BOWL, {"object_poses": poses})
-        assert side[1] <= 0.0, cookie_y
+    # beside the cabinet's face with the cookie box at its near rim, the bowl's clearest rim is +y;
+    # but that grasp puts the hand 4.7 cm beyond the plate's centre at the release, out of reach
+    poses = {
+        BOWL: _pose(0.143, -0.069),
+        "wooden_cabinet_1": _pose(0.031, -0.261),
+        "cookies_1": _pose(0.03, -0.02),
+    }
+    side, _ = rim_side(BOWL, {"object_poses": poses})
+    assert side[1] > 0.0  # without the plate
+    side, _ = rim_side(BOWL, {"object_poses": {**poses, "plate_1": _pose(0.047, 0.207)}})
+    assert side[1] <= 0.0
 
 
 def test_params_are_seeded():
