@@ -6,7 +6,8 @@ table. The bowl is picked by its near rim, as the LIBERO-10 drawer expert picks 
 (fingers along world x, the pads 3 cm above the bowl's bottom), lifted straight up to a carry height
 above everything it starts on, carried over the plate and released with its bottom just above the
 plate, so that LIBERO's ``On(bowl, plate)`` (contact, origins within 3 cm in xy) holds once it
-settles.
+settles. In the open top drawer (task 104) the grasp moves towards the bowl's axis and along its
+rim until the open outer finger clears the drawer's walls and the cabinet's face above them.
 """
 
 from __future__ import annotations
@@ -56,21 +57,79 @@ REACH_X = 0.15
 REACH_Y = 0.23
 GRIP_REACH_X = 0.137  # how far out in x the grip site gets at a rim grasp's height (0.136-0.141)
 ENOUGH = 0.10  # a finger this far from every neighbour is clear
+# the open top drawer (task 104) in the cabinet's frame: the inner faces of its side walls along
+# x; along y its front wall's, from its slide joint's position (it opens along the cabinet's -y),
+# and the cabinet's front face, under whose top the drawer's back end stays
+CABINET = "wooden_cabinet_1"
+TOP_DRAWER_JOINT = "wooden_cabinet_1_top_level"
+DRAWER_INTERIOR_X = (-0.099, 0.106)
+DRAWER_FRONT_WALL = -0.065  # added to the joint's position
+CABINET_FACE_Y = -0.078
+CABINET_TOP_Z = 0.22  # above the cabinet's origin: a bowl lower than this is in a drawer
+# the open outer finger's centre this far inside those faces clears them (pad and blade); closer,
+# the grasp moves towards the bowl's axis and along the rim (the closing fingers draw the wall in)
+WALL_CLEARANCE = 0.025
+MAX_WALL_SHIFT = 0.025  # towards the axis
+MAX_RIM_SHIFT = 0.012  # along the rim: the pinched wall turns by asin(shift / 0.047) at most
+
+
+def in_frame_of(pose: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """``point`` (x, y) in the frame of a neighbour whose pose is ``pose`` (position, quat xyzw)."""
+    qx, qy, qz, qw = pose[3:7]
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    c, s = np.cos(yaw), np.sin(yaw)
+    offset = np.asarray(point, dtype=float) - pose[:2]
+    return np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]])
 
 
 def footprint_distance(name: str, pose: np.ndarray, point: np.ndarray) -> float:
     """How far ``point`` (x, y) is outside a neighbour's footprint in the table plane (0 inside):
     its box (:data:`BOXES`, turned by its yaw) or its radius (:data:`FOOTPRINT`)."""
     pose = np.asarray(pose, dtype=float)
-    offset = np.asarray(point, dtype=float) - pose[:2]
     if name not in BOXES:
+        offset = np.asarray(point, dtype=float) - pose[:2]
         return max(float(np.linalg.norm(offset)) - FOOTPRINT.get(name, SMALL), 0.0)
-    qx, qy, qz, qw = pose[3:7]
-    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.array([c * offset[0] + s * offset[1], -s * offset[0] + c * offset[1]])
+    local = in_frame_of(pose, point)
     outside = [max(lo - v, 0.0, v - hi) for v, (lo, hi) in zip(local, BOXES[name], strict=True)]
     return float(np.linalg.norm(outside))
+
+
+def drawer_wall_clearance(info: dict, bowl: np.ndarray, point: np.ndarray) -> float:
+    """How far ``point`` (x, y) is inside the open top drawer's walls and the cabinet's face when
+    the bowl is in the drawer (negative outside them); ``inf`` when it is not, or the scene has no
+    such drawer."""
+    cabinet = info["object_poses"].get(CABINET)
+    joint = info.get("articulations", {}).get(TOP_DRAWER_JOINT)
+    if cabinet is None or joint is None:
+        return np.inf
+    cabinet = np.asarray(cabinet, dtype=float)
+    lo = np.array([DRAWER_INTERIOR_X[0], joint + DRAWER_FRONT_WALL])
+    hi = np.array([DRAWER_INTERIOR_X[1], CABINET_FACE_Y])
+    centre = in_frame_of(cabinet, bowl[:2])
+    if bowl[2] - cabinet[2] >= CABINET_TOP_Z or not np.all((lo <= centre) & (centre <= hi)):
+        return np.inf
+    local = in_frame_of(cabinet, point)
+    return float(np.min(np.concatenate([local - lo, hi - local])))
+
+
+def wall_shift(info: dict, bowl: np.ndarray, side: np.ndarray) -> np.ndarray:
+    """The smallest move (x, y) of a rim grasp, towards the bowl's axis and along the rim, that
+    lets the open outer finger clear the drawer's walls and the cabinet's face (zero outside the
+    drawer or when it is clear; the clearest move within the limits when none clears)."""
+    tangent = np.array([-side[1], side[0]])
+    moves = [
+        -inward * side + along * tangent
+        for inward in np.linspace(0.0, MAX_WALL_SHIFT, 11)
+        for along in np.linspace(-MAX_RIM_SHIFT, MAX_RIM_SHIFT, 9)
+    ]
+
+    def clearance(move: np.ndarray) -> float:
+        return drawer_wall_clearance(info, bowl, bowl[:2] + OUTER_FINGER * side + move)
+
+    clear = [m for m in moves if clearance(m) >= WALL_CLEARANCE]
+    if clear:
+        return min(clear, key=lambda m: float(np.linalg.norm(m)))
+    return max(moves, key=clearance)
 
 
 def rim_side(bowl: str, info: dict) -> tuple[np.ndarray, float]:
@@ -141,6 +200,7 @@ class BowlOnPlateExpert(Expert):
         # the wall is ~4 mm thick: keep the approach offset small across it
         across = np.array([*(1.0 - 0.6 * np.abs(side)), 1.0])
         grasp = bowl + rim + np.asarray(p["approach_offset"]) * across
+        grasp[:2] += wall_shift(info, bowl, side)
         # a far rim past the grip site's reach is pinched off-centre, from as far out as it gets
         grasp[0] = min(grasp[0], GRIP_REACH_X)
         goal = plate[:2] + np.asarray(p["release_offset"])

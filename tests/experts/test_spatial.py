@@ -12,7 +12,17 @@ from expert_rollouts import collapse, run_episode, sweep
 from expert_rollouts import make_task_env as make_scene
 
 from rcnf_gym.experts import make_expert
-from rcnf_gym.experts.spatial import BOWL, RIM_SIDES, footprint_distance, rim_side
+from rcnf_gym.experts.spatial import (
+    BOWL,
+    OUTER_FINGER,
+    RIM_SIDES,
+    TOP_DRAWER_JOINT,
+    WALL_CLEARANCE,
+    drawer_wall_clearance,
+    footprint_distance,
+    rim_side,
+    wall_shift,
+)
 
 MAX_EXPERT_STEPS = 210  # LIBERO-Spatial's horizon is 220, and 10 idle steps read the success
 EXPECTED_PHASES = ["approach", "grasp", "lift", "transport", "place", "release", "retreat"]
@@ -96,6 +106,29 @@ def test_rim_grasp_is_in_reach_again_over_the_plate():
     assert side[1] > 0.0  # without the plate
     side, _ = rim_side(BOWL, {"object_poses": {**poses, "plate_1": _pose(0.047, 0.207)}})
     assert side[1] <= 0.0
+
+
+def test_rim_grasp_in_the_open_drawer_moves_the_outer_finger_off_its_walls():
+    # task 104, init state 0: the bowl near the drawer's side wall, whose top the open outer finger
+    # of the near-rim grasp landed on (the descent stopped 4 cm above the grasp)
+    cabinet = np.array([0.036, -0.274, 0.905, 0.0, 0.0, 0.971, 0.238])
+    bowl = np.array([0.085, -0.13, 1.063])
+    info = {
+        "object_poses": {BOWL: np.array([*bowl, 0, 0, 0, 1]), "wooden_cabinet_1": cabinet},
+        "articulations": {TOP_DRAWER_JOINT: -0.155},
+    }
+    side = RIM_SIDES[0][0]
+    finger = bowl[:2] + OUTER_FINGER * side
+    assert 0.0 < drawer_wall_clearance(info, bowl, finger) < WALL_CLEARANCE
+    move = wall_shift(info, bowl, side)
+    assert 0.0 < np.linalg.norm(move) <= 0.03
+    assert drawer_wall_clearance(info, bowl, finger + move) >= WALL_CLEARANCE
+    # on the cabinet's top, or on the table, no drawer wall is near: the grasp stays where it is
+    on_top = np.array([0.036, -0.25, 1.13])
+    assert drawer_wall_clearance(info, on_top, on_top[:2]) == np.inf
+    assert not np.any(wall_shift(info, on_top, side))
+    on_table = np.array([0.1, 0.1, 0.9])
+    assert not np.any(wall_shift(info, on_table, side))
 
 
 def test_params_are_seeded():
