@@ -5,7 +5,8 @@ across their short side, a box turned over the basket to lie along its longer in
 lifted straight up to the carry height, carried over its slot in the basket and dropped with the
 fingertips just above the basket walls: the hand never enters the basket. The two slots sit on a
 diagonal at the basket centre +- (0.027, 0.027) (side by side at +-3 cm the second can comes to rest
-on the first, its origin above the ``In`` box).
+on the first, its origin above the ``In`` box); a task's only item goes to the centre (a tall
+carton dropped 3.8 cm off it can come to rest on the wall).
 
 The finger axis (and for boxes a shift along the long axis) is chosen for clearance from the
 neighbours (milk and juice cartons, ketchup, the basket itself): the descent is vertical and
@@ -237,6 +238,8 @@ class BasketExpert(Expert):
         jitter = np.asarray(self.params["slot_jitter"])
         if not names:  # both objects already in the basket (a restart after the second drop)
             return {}
+        if len(self.objects()) == 1:  # LIBERO-Object's one item: the basket's centre, clear of its walls
+            return {names[0]: jitter[0]}
         if len(names) == 1:
             return {names[0]: slot + jitter[0]}
         a, b = (np.asarray(info["object_poses"][n][:2]) - basket[:2] for n in names)

@@ -103,3 +103,25 @@ def test_libero_object_success_rate_over_all_init_states(task):
     failed = {i: r["steps"] for i, r in results.items() if not r["success"]}
     assert len(failed) <= 1, f"task {task}: failed init states (expert steps) {failed}"  # >= 98%
     assert max(r["steps"] for r in results.values()) <= OBJECT_MAX_EXPERT_STEPS
+
+
+def test_a_task_s_only_item_goes_to_the_basket_s_centre():
+    # LIBERO-Object drops its one item at the centre (3.8 cm off it, the orange juice carton came
+    # to rest on the wall in 2 of 50 init states); LIBERO-10's two go to the diagonal slots
+    basket_yaw_90 = [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)]
+    info = {"object_poses": {"basket_1": np.array([0.0, 0.27, 0.0, *basket_yaw_90])}}
+    single = make_expert(209, seed=0)
+    (slot,) = single._slots(info, list(single.objects())).values()
+    assert np.linalg.norm(slot) <= 0.003 * np.sqrt(2)  # the seeded jitter only
+    pair = make_expert(0, seed=0)
+    slots = pair._slots(
+        {**info, "object_poses": {**info["object_poses"], **_two_items()}}, list(pair.objects())
+    )
+    assert all(np.linalg.norm(s) > 0.03 for s in slots.values())
+
+
+def _two_items() -> dict:
+    return {
+        "alphabet_soup_1": np.array([0.1, 0.1, 0.0, 0, 0, 0, 1]),
+        "tomato_sauce_1": np.array([-0.1, 0.0, 0.0, 0, 0, 0, 1]),
+    }
