@@ -10,10 +10,11 @@ model: peak resident memory after scoring, then training throughput (forward, ba
 at batch 256, 2 threads) and the peak memory with it. The goal is <= 5 ms a window at batch 1 on one core.
 
 ``--paths`` compares instead the ways a window can be scored, in one process and on one core: RC-NF at
-width 32 and 64 by its TorchScript-traced training form (the small-batch path before the inference
-form), the TorchScript-traced inference form (:mod:`rcnf_gym.detectors.rcnf.inference`), ONNX Runtime
-with its fused operators (what ``detector.score`` uses for small batches where it is installed, and
-an exported file), ONNX Runtime on the portable export and the eager training form; FailDetect by
+width 32 and 64 by its TorchScript-traced training form, the TorchScript-traced inference form
+(:mod:`rcnf_gym.detectors.rcnf.inference`), the inference form as C++ (:mod:`rcnf_gym.detectors.rcnf.native`,
+what ``detector.score`` uses on a CPU where it is built), ONNX Runtime with its fused operators (an
+exported file, and the small-batch path where the C++ form is not built), ONNX Runtime on the
+portable export and the eager training form; FailDetect by
 PyTorch and by ONNX Runtime. Each is timed through the scoring call a monitor makes (input checks and
 normalisation included) at batch 1 (CPU time per call) and at batch 256 (wall time per window).
 
@@ -133,6 +134,7 @@ def _path_scorers(hidden: int) -> dict:
     from rcnf_gym.detectors.export import export_bytes
     from rcnf_gym.detectors.rcnf.detector import NegLogLikelihood
     from rcnf_gym.detectors.rcnf.inference import fold
+    from rcnf_gym.detectors.rcnf.native import NativeScorer
 
     det = _detector("full", hidden=hidden)
     training_traced = det._trace(NegLogLikelihood(det.model.eval()))
@@ -149,6 +151,7 @@ def _path_scorers(hidden: int) -> dict:
     return {
         "TorchScript, training form": through(training_traced),
         "TorchScript, inference form": through(inference_traced),
+        "native (C++ inference form)": through(NativeScorer(fold(det.model))),
         "ONNX Runtime (fused operators)": from_bytes(export_bytes(det)).score,
         "ONNX Runtime, portable export": from_bytes(export_bytes(det, portable=True)).score,
         "eager training form (kernel)": through(eager),

@@ -2,15 +2,15 @@
 
     python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/faildetect [--steps 200] [--score-every 1 4]
     python benchmarks/monitor_overhead.py --env fetch --detectors runs/fetch/rcnf runs/fetch/faildetect
-    python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/deploy/rcnf_onnx.onnx --torchscript
+    python benchmarks/monitor_overhead.py --detectors runs/rcnf runs/deploy/rcnf_onnx.onnx --backends onnxruntime torchscript
 
 The plain env and each monitored env are stepped with the same actions in alternating blocks, so
 machine noise hits them alike; the overhead is the ratio of seconds per step. The detector's own
 per-window latency (batch 1) is measured beside it. ``--score-every`` adds monitors that score only
 every k-th step (``RCNFMonitorWrapper(score_every=k)``); ``--asynchronous`` adds monitors that score
 every step in a process of their own (``RCNFMonitorWrapper(asynchronous=True)``: one step behind,
-on another core); ``--torchscript`` adds each RC-NF checkpoint scored through TorchScript (its
-inference form traced) beside the default (ONNX Runtime where installed). A detector may be an
+on another core); ``--backends`` adds each RC-NF checkpoint scored through those backends
+(``RCNFDetector(backend=...)``) beside the default (the C++ inference form where it is built). A detector may be an
 exported ``.onnx`` file (``rcnf-gym export``). Writes
 benchmarks/results/monitor_overhead.{json,md} (``--env fetch``: monitor_overhead_fetch.{json,md};
 ``--name NAME``: NAME.{json,md}).
@@ -48,9 +48,11 @@ def main() -> None:
         "--asynchronous", action="store_true", help="also each detector scoring in a process of its own"
     )
     parser.add_argument(
-        "--torchscript",
-        action="store_true",
-        help="also each RC-NF checkpoint with backend='torchscript' (beside the default backend)",
+        "--backends",
+        nargs="+",
+        default=[],
+        choices=("native", "onnxruntime", "torchscript", "eager"),
+        help="also each RC-NF checkpoint scored through these backends (beside the default)",
     )
     parser.add_argument(
         "--name",
@@ -78,10 +80,10 @@ def main() -> None:
         det_name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
         det = load(ckpt)
         variants = {det_name: det}
-        if args.torchscript and type(det).__name__ == "RCNFDetector":
-            traced = type(det)(det.config, backend="torchscript")
-            traced.restore(det.full_checkpoint())
-            variants[f"{det_name}, TorchScript"] = traced
+        for backend in args.backends if type(det).__name__ == "RCNFDetector" else ():
+            other = type(det)(det.config, backend=backend)
+            other.restore(det.full_checkpoint())
+            variants[f"{det_name}, {backend}"] = other
         for base_name, variant in variants.items():
             for k in args.score_every:
                 name = base_name if k == 1 else f"{base_name}, every {k} steps"

@@ -1,12 +1,13 @@
-"""RC-NF scoring speed by batch size: the small-batch path (the inference form through ONNX Runtime
-where it is installed, else TorchScript), and the eager flow with each way of the per-point layer
-(the C++ kernel, the Python chunks, the plain expression).
+"""RC-NF scoring speed by batch size: the inference form by each of ``--backends`` (the C++ form,
+ONNX Runtime, TorchScript), and the eager flow with each way of the per-point layer (the C++
+kernel, the Python chunks, the plain expression).
 
-``RCNFDetector.score`` uses the small-batch path for batches under ``EAGER_BATCH`` windows and the
-eager one (kernel, or chunks without it) from there on (:mod:`rcnf_gym.detectors.rcnf.point_pool`);
-this measures where that crossover is and what it buys at evaluation's batch sizes. The four take turns in alternating
-blocks of calls, so load from other processes hits them alike; read the ratios. Every way's scores
-are checked equal to the plain eager flow's.
+Where the C++ inference form is built, ``RCNFDetector.score`` uses it at every batch size. Without
+it, batches under ``EAGER_BATCH`` windows go through ONNX Runtime or TorchScript and larger ones
+through the eager flow (kernel, or chunks without it; :mod:`rcnf_gym.detectors.rcnf.point_pool`);
+this measures which is faster where. The ways take turns in alternating blocks of calls, so load
+from other processes hits them alike; read the ratios. Every way's scores are checked equal to the
+plain eager flow's.
 
     python benchmarks/score_speed.py [--hidden 64] [--batch-sizes 1 8 16 32 64 256 1024]
     python benchmarks/score_speed.py --model runs/rcnf_per_task_h64/tasks/TASK/model.pt
@@ -58,14 +59,24 @@ def _windows(det: Any, n: int, seed: int = 0) -> dict[str, Any]:
     }
 
 
-def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, Any]:
+def _scorers(det: Any, backends: list[str]) -> dict[str, Any]:
+    """``backend -> (x, s, tau) -> nll``: the inference form by each backend, built from ``det``."""
+    scorers = {}
+    for backend in backends:
+        other = type(det)(det.config, backend=backend)
+        other.restore(det.full_checkpoint())
+        scorers[backend] = other.scorer(1)
+    return scorers
+
+
+def batch_row(det: Any, scorers: dict[str, Any], batch_size: int, calls: int, block: int) -> dict[str, Any]:
     import torch
 
     from rcnf_gym.detectors.rcnf.detector import NegLogLikelihood
     from rcnf_gym.detectors.rcnf.point_pool import MODES, pooling
 
     x, s, tau = det.inputs(_windows(det, batch_size))
-    small, eager = det.scorer(1), NegLogLikelihood(det.model.eval())
+    eager = NegLogLikelihood(det.model.eval())
 
     def way(mode: str):
         def run() -> torch.Tensor:
@@ -75,7 +86,8 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
         return run
 
     plain = way("plain")
-    fns = {"small": lambda: small(x, s, tau), **{f"eager_{m}": way(m) for m in MODES}}
+    fns = {b: (lambda f=f: f(x, s, tau)) for b, f in scorers.items()}
+    fns |= {f"eager_{m}": way(m) for m in MODES}
     with torch.inference_mode():
         ref = plain()
         diffs = {k: float(((fn() - ref).abs() / ref.abs().clamp(min=1.0)).max()) for k, fn in fns.items()}
@@ -84,13 +96,8 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
     for k in fns:
         row[f"{k}_ms"] = 1e3 * per_call[k]
         row[f"{k}_max_rel_diff"] = diffs[k]
-    row["kernel_speedup_vs_small"] = row["small_ms"] / row["eager_kernel_ms"]
-    row["kernel_speedup_vs_chunks"] = row["eager_chunks_ms"] / row["eager_kernel_ms"]
-    row["kernel_speedup_vs_plain"] = row["eager_plain_ms"] / row["eager_kernel_ms"]
     print(
-        f"batch {batch_size}: small-batch path {row['small_ms']:.1f} ms, eager kernel {row['eager_kernel_ms']:.1f}, "
-        f"chunks {row['eager_chunks_ms']:.1f}, plain {row['eager_plain_ms']:.1f} "
-        f"(kernel {row['kernel_speedup_vs_small']:.2f}x the small-batch path)",
+        f"batch {batch_size}: " + ", ".join(f"{k} {1e3 * per_call[k]:.1f} ms" for k in fns),
         file=sys.stderr,
         flush=True,
     )
@@ -98,24 +105,20 @@ def batch_row(det: Any, batch_size: int, calls: int, block: int) -> dict[str, An
 
 
 def markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:
-    def used_ms(r: dict[str, Any]) -> float:
-        return r["eager_kernel_ms"] if r["batch_size"] >= meta["eager_batch"] else r["small_ms"]
-
-    columns = {
-        "batch": lambda r: str(r["batch_size"]),
-        f"{meta['small_path']} ms": lambda r: f"{r['small_ms']:.1f}",
-        "eager kernel ms": lambda r: f"{r['eager_kernel_ms']:.1f}",
-        "eager chunks ms": lambda r: f"{r['eager_chunks_ms']:.1f}",
-        "eager plain ms": lambda r: f"{r['eager_plain_ms']:.1f}",
-        "kernel vs small-batch path": lambda r: f"{r['kernel_speedup_vs_small']:.2f}x",
-        "kernel vs chunks": lambda r: f"{r['kernel_speedup_vs_chunks']:.2f}x",
-        "kernel vs plain": lambda r: f"{r['kernel_speedup_vs_plain']:.2f}x",
-        "windows/s (score)": lambda r: f"{1e3 * r['batch_size'] / used_ms(r):.0f}",
+    ways = [*meta["backends"], "eager_kernel", "eager_chunks", "eager_plain"]
+    columns = {"batch": lambda r: str(r["batch_size"])}
+    columns |= {f"{w.replace('_', ' ')} ms": (lambda r, w=w: f"{r[f'{w}_ms']:.1f}") for w in ways}
+    first = meta["backends"][0] if meta["backends"] else "eager_chunks"
+    columns |= {
+        f"{first} vs eager kernel": lambda r: f"{r['eager_kernel_ms'] / r[f'{first}_ms']:.2f}x",
+        "kernel vs chunks": lambda r: f"{r['eager_chunks_ms'] / r['eager_kernel_ms']:.2f}x",
+        "fastest": lambda r: min(ways, key=lambda w: r[f"{w}_ms"]).replace("_", " "),
     }
     title = (
-        f"# RC-NF scoring: the small-batch path and the eager flow's three per-point layers by batch size\n\n"
+        f"# RC-NF scoring: the inference form by backend and the eager flow's three per-point layers by batch size\n\n"
         f"Model: {meta['model']} (hidden {meta['hidden']}), {meta['threads']} torch thread(s); "
-        f"`EAGER_BATCH` = {meta['eager_batch']}; kernel built: {meta['kernel_built']}.\n"
+        f"`EAGER_BATCH` = {meta['eager_batch']}; kernel built: {meta['kernel_built']}; "
+        f"the default backend here: {meta['default_backend']}.\n"
     )
     return "\n".join([title, *markdown_table(columns, rows)]) + "\n"
 
@@ -130,6 +133,13 @@ def main() -> None:
     parser.add_argument("--windows", type=int, default=512, help="windows scored per way and batch size")
     parser.add_argument("--block", type=int, default=2, help="calls per alternating block")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (evaluation workers use 1)")
+    parser.add_argument(
+        "--backends",
+        nargs="*",
+        default=["native", "onnxruntime"],
+        choices=("native", "onnxruntime", "torchscript"),
+        help="inference-form backends to time (default: native onnxruntime)",
+    )
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
 
@@ -140,17 +150,19 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     det = _detector(args.model, args.hidden)
+    scorers = _scorers(det, args.backends)
     rows = []
     for b in args.batch_sizes:
         calls = max(2 * args.block, -(-args.windows // b) // args.block * args.block)
-        rows.append(batch_row(det, b, calls, args.block))
+        rows.append(batch_row(det, scorers, b, calls, args.block))
     meta = {
         "model": args.model or "full-size, untrained",
         "hidden": det.config.hidden,
         "threads": args.threads,
         "eager_batch": EAGER_BATCH,
         "kernel_built": load_kernel() is not None,  # without it, "kernel" runs as the chunks
-        "small_path": det.active_backend,  # onnxruntime where installed, else torchscript
+        "backends": args.backends,
+        "default_backend": det.active_backend,
     }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "score_speed.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))

@@ -21,10 +21,11 @@ evaluations and the window datasets that detectors train and calibrate on.
   one batched call that scores the episodes due (``score_every``).
 
 Scores depend on where an episode is scored only through the batch a window is scored in, and
-only to float32 rounding (:func:`score_rtol`). RC-NF scores batches of fewer than ``EAGER_BATCH``
-(64) windows with its inference form (through ONNX Runtime where installed, else TorchScript) and
-larger ones, on a CPU, with the eager training form: the two round differently, and agree to a
-relative :data:`NETWORK_SCORE_RTOL` = 1e-4 (for the LIBERO-10 RC-NF, `rcnf-gym export --detector
+only to float32 rounding (:func:`score_rtol`). On a CPU where its C++ inference form is built,
+RC-NF scores every window alike in any batch, bit for bit. Elsewhere it scores batches of fewer
+than ``EAGER_BATCH`` (64) windows with its inference form (through ONNX Runtime where installed,
+else TorchScript) and larger ones, on a CPU, with the eager training form: the two round
+differently, and agree to a relative :data:`NETWORK_SCORE_RTOL` = 1e-4 (for the LIBERO-10 RC-NF, `rcnf-gym export --detector
 runs/rcnf --check-data data/libero10_demos.h5` measured the inference form against the training
 form on 256 validation windows: at most 2.0e-5 absolute, 3.9e-6 relative). FailDetect's
 float32 U-Net agrees to the same 1e-4 (measured: 2.2e-7 at the default size, up to 1.6e-5 for

@@ -81,6 +81,8 @@ MODULES = [
     "rcnf_gym.detectors.rcnf.sampler",
     "rcnf_gym.detectors.rcnf.point_pool",
     "rcnf_gym.detectors.rcnf.pool_kernel",
+    "rcnf_gym.detectors.rcnf.inference",
+    "rcnf_gym.detectors.rcnf.native",
 ]
 
 

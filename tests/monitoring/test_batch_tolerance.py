@@ -1,9 +1,10 @@
 """How much one window's score depends on the batch it is scored in.
 
-RC-NF scores batches under ``EAGER_BATCH`` windows with its inference form (what a monitor scores:
-one window per env; ONNX Runtime where installed, else TorchScript) and larger ones, on a CPU, with
-the eager flow and its fused per-point kernel (evaluation, calibration). The two agree to float32
-rounding, not bit for bit: relative differences stay below
+RC-NF scores every window with its inference form as C++ where that is built (a window's score
+is then the same in any batch, bit for bit). Without it, batches under ``EAGER_BATCH`` windows go
+through the inference form in ONNX Runtime or TorchScript (what a monitor scores: one window per
+env) and larger ones, on a CPU, through the eager flow and its fused per-point kernel (evaluation,
+calibration). Those agree to float32 rounding, not bit for bit: relative differences stay below
 :data:`~rcnf_gym.monitoring.NETWORK_SCORE_RTOL` (1e-4), as FailDetect's float32 network does; the
 NumPy baselines agree to 1e-12.
 """
@@ -23,16 +24,26 @@ def windows():
 
 
 def test_rcnf_scores_agree_across_the_inference_and_eager_paths_to_the_stated_tolerance(detectors, windows):
-    from rcnf_gym.detectors.rcnf.detector import EAGER_BATCH
+    from rcnf_gym.detectors.rcnf.detector import EAGER_BATCH, RCNFDetector
 
-    detector = detectors["rcnf"]
+    detector = RCNFDetector(detectors["rcnf"].config, backend="onnxruntime")  # as where native is not built
+    detector.restore(detectors["rcnf"].checkpoint())
     n = EAGER_BATCH + 5  # one eager call (of the 80 windows)
     together = detector.score(windows.get_batch(np.arange(n)))
     one_by_one = np.array([detector.score(windows.get_batch([i]))[0] for i in range(n)])
     np.testing.assert_allclose(together, one_by_one, rtol=NETWORK_SCORE_RTOL, atol=0)
     relative = np.abs(together - one_by_one) / np.abs(one_by_one)
     assert relative.max() < NETWORK_SCORE_RTOL
-    assert not np.array_equal(together, one_by_one) or detector.active_backend == "eager"
+    assert not np.array_equal(together, one_by_one)
+
+
+def test_rcnf_scores_a_window_alike_in_any_batch_bit_for_bit_where_native_is_built(detectors, windows):
+    detector = detectors["rcnf"]
+    if detector.active_backend != "native":
+        pytest.skip("the native scorer is not built here (no C++ compiler)")
+    together = detector.score(windows.get_batch(np.arange(80)))
+    one_by_one = np.array([detector.score(windows.get_batch([i]))[0] for i in range(80)])
+    np.testing.assert_array_equal(together, one_by_one)
 
 
 @pytest.mark.parametrize("kind", KINDS)

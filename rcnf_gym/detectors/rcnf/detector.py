@@ -2,13 +2,15 @@
 
 The score of a window is its negative log-likelihood under the flow, in nats per number
 (``-log p(x | s, tau) / (T * N * 2)``): one float per window, higher = more anomalous, comparable
-across window and point-set sizes. Small batches (a monitor's case) are scored by the flow's
-inference form (:mod:`~rcnf_gym.detectors.rcnf.inference`): through ONNX Runtime where it is
-installed (the ``deploy`` extra; about 2.7x faster at batch 1 on a CPU than the traced training
-form, ``benchmarks/detector_speed.py --paths``), else TorchScript-traced and frozen (``backend`` chooses). From ``EAGER_BATCH`` windows on, on
-a CPU, the eager flow scores, whose per-point layer then runs as a fused kernel or in cache-sized
-chunks (:mod:`~rcnf_gym.detectors.rcnf.point_pool`; the fastest path there,
-``benchmarks/detector_speed.py``). All paths give the same scores to float32 rounding.
+across window and point-set sizes. Windows are scored by the flow's inference form
+(:mod:`~rcnf_gym.detectors.rcnf.inference`), on a CPU by default as one C++ loop a window
+(:mod:`~rcnf_gym.detectors.rcnf.native`, built on first use where a C++ compiler is found; 0.4 ms
+a window at width 32, ``benchmarks/detector_speed.py --paths``). Without it, small batches go
+through ONNX Runtime where it is installed (the ``deploy`` extra), else TorchScript (traced and
+frozen), and from ``EAGER_BATCH`` windows on, on a CPU, the eager flow scores, whose per-point
+layer then runs as a fused kernel or in cache-sized chunks
+(:mod:`~rcnf_gym.detectors.rcnf.point_pool`). ``backend`` chooses. All paths give the same scores
+to float32 rounding.
 
 >>> import numpy as np
 >>> from rcnf_gym.data.windows import ArrayWindowDataset
@@ -36,12 +38,15 @@ from rcnf_gym.detectors.rcnf.flow import RCNF
 from rcnf_gym.detectors.rcnf.inputs import StateNorm, prepare
 
 EAGER_BATCH = 64
-"""Batches of at least this many windows are scored eagerly on a CPU (fused per-point kernel): the
-crossover with the inference form through ONNX Runtime (``benchmarks/score_speed.py``)."""
+"""Without the native scorer, batches of at least this many windows are scored eagerly on a CPU
+(fused per-point kernel): the crossover with the inference form through ONNX Runtime
+(``benchmarks/score_speed.py``)."""
 
-BACKENDS = ("auto", "onnxruntime", "torchscript", "eager")
-"""How small batches are scored: ``auto`` (ONNX Runtime where installed, else TorchScript), the
-inference form through ``onnxruntime`` or ``torchscript``, or the ``eager`` training form."""
+BACKENDS = ("auto", "native", "onnxruntime", "torchscript", "eager")
+"""How windows are scored: ``auto`` (on a CPU ``native`` where it is built, else ONNX Runtime where
+installed, else TorchScript; on a GPU TorchScript), the inference form as C++ (``native``, every
+batch size), through ``onnxruntime`` or ``torchscript`` (small batches), or the ``eager`` training
+form."""
 
 
 def onnxruntime_available() -> bool:
@@ -152,38 +157,47 @@ class RCNFDetector(Detector):
 
     def scorer(self, batch_size: int = 1) -> Any:
         """What maps ``(x, s, tau)`` to scores for a batch of ``batch_size`` windows (built once):
-        the inference form through ONNX Runtime or TorchScript (see ``backend``), except for large
-        batches on a CPU (see ``EAGER_BATCH``), which the eager flow scores."""
+        the inference form as C++, through ONNX Runtime or TorchScript (see ``backend``); without
+        the C++ form, large batches on a CPU (see ``EAGER_BATCH``) are scored by the eager flow."""
         model, _, _ = self._require()
         if model.training:  # (model.eval() walks every submodule: ~1 ms, so only when needed)
             model.eval()
-        if batch_size >= EAGER_BATCH and self.device.type == "cpu":
+        backend = self.active_backend
+        if batch_size >= EAGER_BATCH and self.device.type == "cpu" and backend != "native":
             return NegLogLikelihood(model)
         if self._scorer is None:
-            self._scorer = self._small_batch_scorer(model)
+            self._scorer = self._small_batch_scorer(model, backend)
         return self._scorer
 
     @property
     def active_backend(self) -> str:
-        """The backend ``auto`` resolves to here: ``onnxruntime`` on a CPU where it is installed,
-        else ``torchscript``; a chosen backend as it is (``onnxruntime`` only on a CPU)."""
-        if self.backend == "auto":
-            usable = self.device.type == "cpu" and onnxruntime_available()
-            return "onnxruntime" if usable else "torchscript"
-        return self.backend
+        """The backend ``auto`` resolves to here: on a CPU ``native`` where it is built (and the flow
+        is float32), else ``onnxruntime`` where installed, else ``torchscript``; a chosen backend as
+        it is (``native`` and ``onnxruntime`` only on a CPU)."""
+        if self.backend != "auto":
+            return self.backend
+        if self.device.type != "cpu":
+            return "torchscript"
+        from rcnf_gym.detectors.rcnf.native import native_available
 
-    def _small_batch_scorer(self, model: RCNF) -> Any:
+        float32 = self.model is None or next(self.model.parameters()).dtype == torch.float32
+        if float32 and native_available():
+            return "native"
+        return "onnxruntime" if onnxruntime_available() else "torchscript"
+
+    def _small_batch_scorer(self, model: RCNF, backend: str) -> Any:
         from rcnf_gym.detectors.rcnf.inference import fold
 
-        backend = self.active_backend
         if backend == "eager":
             return NegLogLikelihood(model)
+        if backend in ("native", "onnxruntime") and self.device.type != "cpu":
+            raise ValueError(f"backend={backend!r} scores on the CPU; this detector is on {self.device}")
         folded = fold(model)
+        if backend == "native":
+            from rcnf_gym.detectors.rcnf.native import NativeScorer
+
+            return NativeScorer(folded)
         if backend == "onnxruntime":
-            if self.device.type != "cpu":
-                raise ValueError(
-                    f"backend='onnxruntime' scores on the CPU; this detector is on {self.device}"
-                )
             from rcnf_gym.detectors.rcnf.session import SessionScorer
 
             return SessionScorer(folded, self._example())

@@ -230,7 +230,10 @@ std::vector<torch::Tensor> pooled_backward(torch::Tensor grad_out, torch::Tensor
   return {grad_x, grad_weight, grad_frame.sum(0), grad_frame};
 }
 
+void bind_folded_flow(pybind11::module_& m);  // folded_flow.cpp
+
 PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  bind_folded_flow(m);
   m.def("forward", &pooled_forward, "mean over points of relu(x W^T + b + f)");
   m.def("backward", &pooled_backward, "its gradients, recomputing the activation");
   m.def("width_multiple", &width_multiple, "the width the kernel takes is a multiple of this");

@@ -1,11 +1,14 @@
-"""The fused C++ kernel behind :func:`~rcnf_gym.detectors.rcnf.point_pool.pooled_relu_linear`.
+"""The C++ code of RC-NF, built on first use: the fused per-point kernel behind
+:func:`~rcnf_gym.detectors.rcnf.point_pool.pooled_relu_linear` and the native scorer.
 
 ``point_pool.cpp`` computes ``mean_n relu(x_n W^T + b + f)`` and its gradients in one pass over the
 points, with the weights of a block of hidden units in vector registers, and never writes the
-``(frames, points, H)`` activation. It is built on first use with ``torch.utils.cpp_extension``
-(a C++ compiler and ninja; about 1.5 minutes once, then loaded from torch's extension cache,
-``$TORCH_EXTENSIONS_DIR``). Where it cannot be built, or with ``RCNF_POOL_KERNEL=0``, the layer
-keeps its Python chunks, with a warning that says why.
+``(frames, points, H)`` activation. ``folded_flow.cpp`` is the flow's inference form as one loop a
+window (:mod:`~rcnf_gym.detectors.rcnf.native`). Both are one module, built with
+``torch.utils.cpp_extension`` (a C++ compiler and ninja; about 1.5 minutes once, then loaded from
+torch's extension cache, ``$TORCH_EXTENSIONS_DIR``). Where it cannot be built, or with
+``RCNF_POOL_KERNEL=0``, the layer keeps its Python chunks and windows are scored through ONNX
+Runtime or TorchScript, with a warning that says why.
 
 >>> kernel = load_kernel()   # None where no compiler is found
 >>> kernel is None or kernel.width_multiple(False) in (8, 16)
@@ -24,8 +27,8 @@ from typing import Any
 
 import torch
 
-SOURCE = Path(__file__).with_name("point_pool.cpp")
-NAME = "rcnf_point_pool"
+SOURCES = [Path(__file__).with_name(name) for name in ("point_pool.cpp", "folded_flow.cpp")]
+NAME = "rcnf_kernels"
 STALE_LOCK_S = 15 * 60
 _loaded: Any = None  # the module once built, False once it has failed
 
@@ -65,7 +68,8 @@ def _build() -> Any | None:
     if shutil.which(compiler) is None:
         warnings.warn(
             f"rcnf_gym: no C++ compiler ({compiler!r}) found, so RCPQNet's per-point layer runs as "
-            "Python chunks (training about 1.5x slower); install g++ to build its kernel",
+            "Python chunks (training about 1.5x slower) and RC-NF scores through ONNX Runtime or "
+            "TorchScript (3-4x slower at batch 1); install g++ to build its C++ code",
             stacklevel=3,
         )
         return None
@@ -80,18 +84,19 @@ def _build() -> Any | None:
         _remove_stale_lock(build_dir / "lock")
         if not any(build_dir.glob(f"{NAME}*.so")):
             print(
-                "rcnf_gym: building RCPQNet's per-point kernel (once, 1-2 minutes)",
+                "rcnf_gym: building RC-NF's C++ code (once, 1-2 minutes)",
                 file=sys.stderr,
                 flush=True,
             )
     try:
         return cpp_extension.load(
-            name=NAME, sources=[str(SOURCE)], extra_cflags=compile_flags(), verbose=False
+            name=NAME, sources=[str(p) for p in SOURCES], extra_cflags=compile_flags(), verbose=False
         )
     except Exception as exc:  # a compiler error, a missing ninja or Python.h: keep the chunks
         warnings.warn(
-            f"rcnf_gym: RCPQNet's per-point kernel could not be built ({type(exc).__name__}: {exc}); "
-            "its layer runs as Python chunks (training about 1.5x slower)",
+            f"rcnf_gym: RC-NF's C++ code could not be built ({type(exc).__name__}: {exc}); "
+            "its per-point layer runs as Python chunks (training about 1.5x slower) and it scores "
+            "through ONNX Runtime or TorchScript",
             stacklevel=3,
         )
         return None

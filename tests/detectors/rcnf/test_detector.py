@@ -31,17 +31,21 @@ def test_score_is_float64_per_window_and_traced_equals_eager(tiny_detector, data
     np.testing.assert_allclose(eager.score(batch), scores, rtol=1e-5, atol=1e-5)
 
 
-def test_a_large_batch_is_scored_eagerly_in_chunks_like_single_windows(tiny_detector, data, monkeypatch):
+def test_without_native_a_large_batch_is_scored_eagerly_in_chunks_like_single_windows(
+    tiny_detector, data, monkeypatch
+):
     from rcnf_gym.detectors.rcnf import detector, point_pool
 
     monkeypatch.setattr(
         point_pool, "CHUNK_ELEMENTS", 3 * data[0]["points"].shape[1] * tiny_detector.config.hidden
     )
+    other = RCNFDetector(tiny_detector.config, backend="onnxruntime")
+    other.restore(tiny_detector.checkpoint())
     n = detector.EAGER_BATCH + 5
-    assert isinstance(tiny_detector.scorer(n), detector.NegLogLikelihood)  # the eager training form
-    assert not isinstance(tiny_detector.scorer(n - 6), detector.NegLogLikelihood)  # the inference form
-    together = tiny_detector.score(_batch(data, range(n)))
-    one_by_one = [tiny_detector.score(_batch(data, [i]))[0] for i in range(n)]
+    assert isinstance(other.scorer(n), detector.NegLogLikelihood)  # the eager training form
+    assert not isinstance(other.scorer(n - 6), detector.NegLogLikelihood)  # the inference form
+    together = other.score(_batch(data, range(n)))
+    one_by_one = [other.score(_batch(data, [i]))[0] for i in range(n)]
     np.testing.assert_allclose(together, one_by_one, rtol=1e-5, atol=1e-5)
 
 
@@ -160,16 +164,20 @@ def test_without_task_embedding_the_task_does_not_matter(toy_windows):
     np.testing.assert_array_equal(det.score(batch), det.score({**batch, "task": ["task_up"] * 6}))
 
 
-def test_small_batches_score_through_onnxruntime_here_and_every_backend_agrees(tiny_detector, data):
+def test_windows_score_natively_here_and_every_backend_agrees(tiny_detector, data):
     import pickle
 
     from rcnf_gym.detectors.rcnf.detector import BACKENDS, onnxruntime_available
+    from rcnf_gym.detectors.rcnf.native import NativeScorer
     from rcnf_gym.detectors.rcnf.session import SessionScorer
     from rcnf_gym.monitoring import NETWORK_SCORE_RTOL
 
-    assert onnxruntime_available()  # the test extra installs it: the default path is tested
-    assert tiny_detector.active_backend == "onnxruntime"
-    assert isinstance(tiny_detector.scorer(1), SessionScorer)
+    assert onnxruntime_available()  # the test extra installs it: every path is tested
+    assert tiny_detector.active_backend == "native"
+    assert isinstance(tiny_detector.scorer(1), NativeScorer)
+    through_onnxruntime = RCNFDetector(tiny_detector.config, backend="onnxruntime")
+    through_onnxruntime.restore(tiny_detector.checkpoint())
+    assert isinstance(through_onnxruntime.scorer(1), SessionScorer)
     batch = _batch(data, range(6))
     reference = tiny_detector.score(batch)
     for backend in BACKENDS:
@@ -180,5 +188,6 @@ def test_small_batches_score_through_onnxruntime_here_and_every_backend_agrees(t
     assert RCNFDetector(jit=False).active_backend == "eager"
     with pytest.raises(ValueError, match="backend='tensorrt'"):
         RCNFDetector(backend="tensorrt")
-    copied = pickle.loads(pickle.dumps(tiny_detector))  # the session is not pickled, but rebuilt
-    np.testing.assert_array_equal(copied.score(batch), reference)
+    copied = pickle.loads(pickle.dumps(through_onnxruntime))  # the session is not pickled, but rebuilt
+    np.testing.assert_array_equal(copied.score(batch), through_onnxruntime.score(batch))
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(tiny_detector)).score(batch), reference)
