@@ -18,6 +18,16 @@ CHECK_WINDOWS = 256
 """Windows the export is checked on against the PyTorch detector."""
 
 
+def training_form(detector: Any) -> Any:
+    """``detector``, or for RC-NF a copy that scores with the eager training form (what the export
+    is checked against: by default RC-NF scores with the inference form too)."""
+    if detector.kind != "rcnf":
+        return detector
+    eager = type(detector)(detector.config, backend="eager")
+    eager.restore(detector.full_checkpoint())
+    return eager
+
+
 def check_windows(detector: Any, data: Path | None, count: int) -> dict[str, Any]:
     """Up to ``count`` windows to compare the export on: the ``val`` split of ``data`` (a
     demonstrations file) or, without it, windows of the detector's shapes with random values."""
@@ -74,7 +84,7 @@ def run_export(args: argparse.Namespace) -> int:
     path = export_onnx(detector, args.out, portable=args.portable)
     exported = load_onnx(path)
     batch = check_windows(detector, args.check_data, args.windows)
-    ours, theirs = exported.score(batch), detector.score(batch)
+    ours, theirs = exported.score(batch), training_form(detector).score(batch)
     difference = np.abs(ours - theirs)
     where = f"{args.check_data}'s validation windows" if args.check_data else "random windows"
     print(
@@ -82,7 +92,7 @@ def run_export(args: argparse.Namespace) -> int:
         f"{'standard ONNX operators' if exported.meta['portable'] else 'with ONNX Runtime fused operators'})"
     )
     print(
-        f"checked on {len(ours)} {where}: ONNX Runtime against PyTorch, max difference "
+        f"checked on {len(ours)} {where}: ONNX Runtime against PyTorch (the training form), max difference "
         f"{difference.max():.2e} (relative {(difference / np.maximum(np.abs(theirs), 1e-12)).max():.2e})"
     )
     return 0
