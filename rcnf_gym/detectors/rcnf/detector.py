@@ -99,6 +99,7 @@ class RCNFDetector(Detector):
         self.norm: StateNorm | None = None
         self.history: list[dict[str, Any]] = []
         self._scorer: torch.nn.Module | None = None
+        self._backend: str | None = None
 
     # -- building -----------------------------------------------------------------------------
     def build(self, vocab: TaskVocabulary, norm: StateNorm, seed: int = 0) -> RCNFDetector:
@@ -114,11 +115,12 @@ class RCNFDetector(Detector):
 
     def invalidate(self) -> None:
         """Drop the small-batch scorer (call after changing the weights in place)."""
-        self._scorer = None
+        self._scorer, self._backend = None, None
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
-        state["_scorer"] = None  # an ONNX Runtime session or a traced module: rebuilt on first use
+        state["_scorer"] = None  # native, an ONNX Runtime session or a traced module: rebuilt on first use
+        state["_backend"] = None  # resolved again where it is unpickled
         return state
 
     def _require(self) -> tuple[RCNF, TaskVocabulary, StateNorm]:
@@ -162,11 +164,12 @@ class RCNFDetector(Detector):
         model, _, _ = self._require()
         if model.training:  # (model.eval() walks every submodule: ~1 ms, so only when needed)
             model.eval()
-        backend = self.active_backend
-        if batch_size >= EAGER_BATCH and self.device.type == "cpu" and backend != "native":
+        if self._backend is None:  # resolved once per scorer (invalidate() drops both)
+            self._backend = self.active_backend
+        if batch_size >= EAGER_BATCH and self.device.type == "cpu" and self._backend != "native":
             return NegLogLikelihood(model)
         if self._scorer is None:
-            self._scorer = self._small_batch_scorer(model, backend)
+            self._scorer = self._small_batch_scorer(model, self._backend)
         return self._scorer
 
     @property
