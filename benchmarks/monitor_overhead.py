@@ -77,7 +77,7 @@ def main() -> None:
     detectors, every = {}, {}
     for path in args.detectors:
         ckpt = checkpoint_path(path)
-        det_name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.stem
+        det_name = ckpt.parent.name if ckpt.name == "model.pt" else ckpt.name  # rcnf, rcnf.onnx
         det = load(ckpt)
         variants = {det_name: det}
         for backend in args.backends if type(det).__name__ == "RCNFDetector" else ():

@@ -24,7 +24,6 @@ struct FlowDims {
   int64_t window, num_points, steps, hidden, heads, streams, n_b, n_t, state_dim, encoder_layers;
   bool robot_state, task_embedding, shape_branch, positional_branch;
   bool block_gru;  // the GRU's weights block-diagonal by stream (MultiStreamGRU keeps them so)
-  int64_t point_channels() const { return 2 * shape_branch + 5 * positional_branch; }
 };
 
 constexpr int kDims = 15;  // the length of the dims vector FoldedFlow takes
@@ -37,7 +36,10 @@ struct BlockWeights {
 };
 
 struct StepWeights {
-  const float *mix, *shift, *point_w, *point_b, *gru_wih, *gru_bih, *gru_whh, *gru_bhh;
+  // the first per-point layers: of the shape branch (2, H) and the positional one (2, H) over a
+  // point's coordinates, the positional one's per-frame columns (3, H), both biases (S*H)
+  const float *shape_w = nullptr, *pos_w = nullptr, *frame_w = nullptr, *point_b;
+  const float *mix, *shift, *gru_wih, *gru_bih, *gru_whh, *gru_bhh;
   const float *memory_embed, *token_mix, *head_w, *head_b;
   std::vector<BlockWeights> encoder;
   BlockWeights cross;
@@ -195,8 +197,9 @@ void matmul(const float* a, int64_t m, int64_t k, const float* b, int64_t n, con
   matmul(a, k, m, k, b, n, n, bias, c, n);
 }
 
-// out[o] = mean_n relu(bias[o] + sum_c w[c][o] feat[c][n]): both branches' first per-point layers
-// and the pool (FoldedStep.memory), with eight outputs' weights in registers over the points
+// out[o] = mean_n relu(bias[o] + sum_c w[c][o] feat[c][n]) for c < channels (at most 7): a
+// branch's first per-point layer and the pool (FoldedStep.memory), with eight outputs' weights in
+// registers over the points
 void pooled_relu(const float* feat, int64_t channels, int64_t points, const float* w, const float* bias,
                  int64_t width, float* out) {
   const float inv_n = 1.0f / static_cast<float>(points);
@@ -388,7 +391,11 @@ FoldedFlow::FoldedFlow(const std::vector<int64_t>& dims, const float* params, in
     StepWeights s;
     s.mix = r.take(T * T);
     s.shift = r.take(T);
-    s.point_w = r.take(d_.point_channels() * SH);
+    if (d_.shape_branch) s.shape_w = r.take(2 * H);
+    if (d_.positional_branch) {
+      s.pos_w = r.take(2 * H);
+      s.frame_w = r.take(3 * H);
+    }
     s.point_b = r.take(SH);
     s.gru_wih = r.take(SH * 3 * SH);
     s.gru_bih = r.take(3 * SH);
@@ -402,8 +409,8 @@ FoldedFlow::FoldedFlow(const std::vector<int64_t>& dims, const float* params, in
     s.head_b = r.take(d_.n_t * 4 * N);  // (n_t, 4N): the token mix's bias folded in
     steps_.push_back(std::move(s));
   }
-  const int64_t len = L_max(), C = d_.point_channels(), KH = K * H, P = 2 * N;
-  scratch_size_ = 4 * T * KH + 2 * KH + T * H + 2 * T * P + C * N + d_.n_b * 5 * SH + 5 * SH + T * H + d_.n_t * (H + 4 * N) + len * (8 * H + 1);
+  const int64_t len = L_max(), KH = K * H, P = 2 * N;
+  scratch_size_ = 4 * T * KH + 2 * KH + T * H + 2 * T * P + 2 * N + H + d_.n_b * 5 * SH + 5 * SH + T * H + d_.n_t * (H + 4 * N) + len * (8 * H + 1);
   if (r.at() != count)
     throw std::invalid_argument("FoldedFlow: " + std::to_string(count) + " parameters, but these dims use " +
                                 std::to_string(r.at()));
@@ -423,7 +430,7 @@ void FoldedFlow::gru_product(const float* w, const float* bias, const float* in,
 float FoldedFlow::nll(const float* x, const float* s, const float* tau) const {
   const int64_t T = d_.window, N = d_.num_points, K = d_.steps, H = d_.hidden, P = 2 * N;
   const int64_t S = d_.streams, SH = S * H, nb = d_.n_b, nt = d_.n_t, L = nb * S;
-  const int64_t C = d_.point_channels(), KH = K * H;
+  const int64_t KH = K * H;
   thread_local std::vector<float> buffer;
   if (static_cast<int64_t>(buffer.size()) < scratch_size_) buffer.resize(scratch_size_);
   Scratch sc{buffer.data(), scratch_size_};
@@ -471,11 +478,13 @@ float FoldedFlow::nll(const float* x, const float* s, const float* tau) const {
       for (int64_t j = 0; j < P; ++j) shifted[t * P + j] = z[t * P + j] + w.shift[t];
     matmul(w.mix, T, T, shifted, P, nullptr, z);  // z rows: x_b (n_b), then x_t (n_t)
 
-    // FoldedStep.memory: pooled per-point features of every conditioning frame, then the GRU
-    float* feat = sc.take(C * N);
+    // FoldedStep.memory: each branch's pooled per-point features of every conditioning frame
+    // (the positional branch's per-frame columns are one term per frame, added to its bias)
+    float* rel = sc.take(2 * N);
+    float* frame_bias = sc.take(H);
     float* pooled = sc.take(nb * SH);
     for (int64_t f = 0; f < nb; ++f) {
-      const float* pts = z + f * P;
+      const float* pts = z + f * P;  // (2, N): coordinates first
       float centre[2] = {0, 0};
       for (int64_t c = 0; c < 2; ++c) {
         for (int64_t n = 0; n < N; ++n) centre[c] += pts[c * N + n];
@@ -485,19 +494,21 @@ float FoldedFlow::nll(const float* x, const float* s, const float* tau) const {
       for (int64_t c = 0; c < 2; ++c)
         for (int64_t n = 0; n < N; ++n) var += (pts[c * N + n] - centre[c]) * (pts[c * N + n] - centre[c]);
       var = var / static_cast<float>(P) + 1e-6f;
-      int64_t ch = 0;
+      float* out = pooled + f * SH;
       if (d_.shape_branch) {
         const float inv_r = 1.0f / std::sqrt(var);
-        for (int64_t c = 0; c < 2; ++c, ++ch)
-          for (int64_t n = 0; n < N; ++n) feat[ch * N + n] = (pts[c * N + n] - centre[c]) * inv_r;
+        for (int64_t c = 0; c < 2; ++c)
+          for (int64_t n = 0; n < N; ++n) rel[c * N + n] = (pts[c * N + n] - centre[c]) * inv_r;
+        pooled_relu(rel, 2, N, w.shape_w, w.point_b, H, out);
+        out += H;
       }
       if (d_.positional_branch) {
         const float frame[3] = {centre[0], centre[1], std::log(var)};
-        for (int64_t c = 0; c < 2; ++c, ++ch) std::memcpy(feat + ch * N, pts + c * N, N * sizeof(float));
-        for (int64_t c = 0; c < 3; ++c, ++ch)
-          for (int64_t n = 0; n < N; ++n) feat[ch * N + n] = frame[c];
+        const float* b = w.point_b + (d_.shape_branch ? H : 0);
+        for (int64_t o = 0; o < H; ++o)
+          frame_bias[o] = b[o] + frame[0] * w.frame_w[o] + frame[1] * w.frame_w[H + o] + frame[2] * w.frame_w[2 * H + o];
+        pooled_relu(pts, 2, N, w.pos_w, frame_bias, H, out);
       }
-      pooled_relu(feat, C, N, w.point_w, w.point_b, SH, pooled + f * SH);
     }
     float* gi = sc.take(nb * 3 * SH);
     gru_product(w.gru_wih, w.gru_bih, pooled, nb, gi);

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import torch
 
-from rcnf_gym.detectors.rcnf.inference import FoldedBlock, FoldedNLL
+from rcnf_gym.detectors.rcnf.inference import FoldedBlock, FoldedNLL, FoldedStep
 from rcnf_gym.detectors.rcnf.pool_kernel import load_kernel
 
 
@@ -38,6 +38,21 @@ def _block_diagonal(gru: torch.nn.GRU, streams: int) -> bool:
     hidden = gru.hidden_size // streams
     mask = torch.block_diag(*[torch.ones(hidden, hidden)] * streams).repeat(3, 1).bool()
     return all(not w.detach()[~mask].any() for w in (gru.weight_ih_l0, gru.weight_hh_l0))
+
+
+def _point_layers(step: FoldedStep) -> list[torch.Tensor]:
+    """Each branch's block of the folded per-point layer, without its zeros: the shape branch's
+    (2, H) over the normalised coordinates; the positional branch's (2, H) over the raw ones and
+    (3, H) over the frame's centroid and log r^2 (see ``FoldedStep._fold_point_layers``)."""
+    weight, hidden = step.point_w[:, :, 0], step.hidden
+    parts, row = [], 0
+    if step.shape_branch:
+        parts.append(weight[:hidden, 0:2].T)
+        row = hidden
+    if step.positional_branch:
+        first = weight.shape[1] - 5
+        parts += [weight[row:, first : first + 2].T, weight[row:, first + 2 :].T]
+    return parts
 
 
 def _block(block: FoldedBlock) -> list[torch.Tensor]:
@@ -76,7 +91,7 @@ def pack(folded: FoldedNLL) -> tuple[list[int], torch.Tensor]:
     parts += [queries.ln_w, queries.ln_b, torch.tensor([queries.ln_eps]), queries.q_w, queries.q_b]
     for step in folded.steps:
         gru = step.gru
-        parts += [step.mix, step.shift, step.point_w[:, :, 0].T, step.point_b]
+        parts += [step.mix, step.shift, *_point_layers(step), step.point_b]
         parts += [gru.weight_ih_l0.T, gru.bias_ih_l0, gru.weight_hh_l0.T, gru.bias_hh_l0]
         parts.append(step.memory_embed)
         for block in step.encoder:
