@@ -81,9 +81,7 @@ def main() -> None:
         det = load(ckpt)
         variants = {det_name: det}
         for backend in args.backends if type(det).__name__ == "RCNFDetector" else ():
-            other = type(det)(det.config, backend=backend)
-            other.restore(det.full_checkpoint())
-            variants[f"{det_name}, {backend}"] = other
+            variants[f"{det_name}, {backend}"] = det.with_backend(backend)
         for base_name, variant in variants.items():
             for k in args.score_every:
                 name = base_name if k == 1 else f"{base_name}, every {k} steps"

@@ -61,12 +61,7 @@ def _windows(det: Any, n: int, seed: int = 0) -> dict[str, Any]:
 
 def _scorers(det: Any, backends: list[str]) -> dict[str, Any]:
     """``backend -> (x, s, tau) -> nll``: the inference form by each backend, built from ``det``."""
-    scorers = {}
-    for backend in backends:
-        other = type(det)(det.config, backend=backend)
-        other.restore(det.full_checkpoint())
-        scorers[backend] = other.scorer(1)
-    return scorers
+    return {backend: det.with_backend(backend).scorer(1) for backend in backends}
 
 
 def batch_row(det: Any, scorers: dict[str, Any], batch_size: int, calls: int, block: int) -> dict[str, Any]:

@@ -21,11 +21,7 @@ CHECK_WINDOWS = 256
 def training_form(detector: Any) -> Any:
     """``detector``, or for RC-NF a copy that scores with the eager training form (what the export
     is checked against: by default RC-NF scores with the inference form too)."""
-    if detector.kind != "rcnf":
-        return detector
-    eager = type(detector)(detector.config, backend="eager")
-    eager.restore(detector.full_checkpoint())
-    return eager
+    return detector.with_backend("eager") if detector.kind == "rcnf" else detector
 
 
 def check_windows(detector: Any, data: Path | None, count: int) -> dict[str, Any]:

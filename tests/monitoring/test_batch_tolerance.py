@@ -24,10 +24,9 @@ def windows():
 
 
 def test_rcnf_scores_agree_across_the_inference_and_eager_paths_to_the_stated_tolerance(detectors, windows):
-    from rcnf_gym.detectors.rcnf.detector import EAGER_BATCH, RCNFDetector
+    from rcnf_gym.detectors.rcnf.detector import EAGER_BATCH
 
-    detector = RCNFDetector(detectors["rcnf"].config, backend="onnxruntime")  # as where native is not built
-    detector.restore(detectors["rcnf"].checkpoint())
+    detector = detectors["rcnf"].with_backend("onnxruntime")  # as where native is not built
     n = EAGER_BATCH + 5  # one eager call (of the 80 windows)
     together = detector.score(windows.get_batch(np.arange(n)))
     one_by_one = np.array([detector.score(windows.get_batch([i]))[0] for i in range(n)])

@@ -4,7 +4,7 @@ The score of a window is its negative log-likelihood under the flow, in nats per
 (``-log p(x | s, tau) / (T * N * 2)``): one float per window, higher = more anomalous, comparable
 across window and point-set sizes. Windows are scored by the flow's inference form
 (:mod:`~rcnf_gym.detectors.rcnf.inference`), on a CPU by default as one C++ loop a window
-(:mod:`~rcnf_gym.detectors.rcnf.native`, built on first use where a C++ compiler is found; 0.4 ms
+(:mod:`~rcnf_gym.detectors.rcnf.native`, built on first use where a C++ compiler is found; 0.35 ms
 a window at width 32, ``benchmarks/detector_speed.py --paths``). Without it, small batches go
 through ONNX Runtime where it is installed (the ``deploy`` extra), else TorchScript (traced and
 frozen), and from ``EAGER_BATCH`` windows on, on a CPU, the eager flow scores, whose per-point
@@ -128,6 +128,24 @@ class RCNFDetector(Detector):
             raise RuntimeError("RCNFDetector is not fitted: call fit(train) or rcnf_gym.detectors.load(path)")
         return self.model, self.vocab, self.norm
 
+    def with_backend(self, backend: str) -> RCNFDetector:
+        """A copy of this fitted detector (weights, vocabulary, thresholds) that scores through
+        ``backend`` (one of :data:`BACKENDS`), e.g. to compare paths on the same windows.
+
+        >>> import numpy as np
+        >>> from rcnf_gym.data.windows import ArrayWindowDataset
+        >>> rng = np.random.default_rng(0)
+        >>> ds = ArrayWindowDataset(rng.normal(size=(8, 4, 3, 2)), rng.normal(size=(8, 4, 16)), ["a"] * 8)
+        >>> det = RCNFDetector(window=4, num_points=3, flow_steps=1, hidden=8).fit(ds, epochs=1, progress=False)
+        >>> eager = det.with_backend("eager")
+        >>> batch = ds.get_batch([0, 1])
+        >>> eager.active_backend, bool(np.allclose(eager.score(batch), det.score(batch), rtol=1e-4))
+        ('eager', True)
+        """
+        other = type(self)(self.config, device=str(self.device), backend=backend)
+        other.restore(self.full_checkpoint())
+        return other
+
     def to(self, device: str | torch.device) -> RCNFDetector:
         """Move the flow to ``device`` (``"cpu"`` or ``"cuda"``)."""
         self.device = torch.device(device)
@@ -169,7 +187,7 @@ class RCNFDetector(Detector):
         if batch_size >= EAGER_BATCH and self.device.type == "cpu" and self._backend != "native":
             return NegLogLikelihood(model)
         if self._scorer is None:
-            self._scorer = self._small_batch_scorer(model, self._backend)
+            self._scorer = self._build_scorer(model, self._backend)
         return self._scorer
 
     @property
@@ -188,7 +206,7 @@ class RCNFDetector(Detector):
             return "native"
         return "onnxruntime" if onnxruntime_available() else "torchscript"
 
-    def _small_batch_scorer(self, model: RCNF, backend: str) -> Any:
+    def _build_scorer(self, model: RCNF, backend: str) -> Any:
         from rcnf_gym.detectors.rcnf.inference import fold
 
         if backend == "eager":

@@ -28,8 +28,7 @@ from rcnf_gym.detectors.rcnf.pool_kernel import load_kernel
 
 def native_available() -> bool:
     """Whether the C++ flow is built here (a C++ compiler was found; see ``pool_kernel``)."""
-    kernel = load_kernel()
-    return kernel is not None and hasattr(kernel, "FoldedFlow")
+    return load_kernel() is not None
 
 
 def _block_diagonal(gru: torch.nn.GRU, streams: int) -> bool:

@@ -69,7 +69,7 @@ def _build() -> Any | None:
         warnings.warn(
             f"rcnf_gym: no C++ compiler ({compiler!r}) found, so RCPQNet's per-point layer runs as "
             "Python chunks (training about 1.5x slower) and RC-NF scores through ONNX Runtime or "
-            "TorchScript (3-4x slower at batch 1); install g++ to build its C++ code",
+            "TorchScript (2.7x-10x slower at batch 1); install g++ to build its C++ code",
             stacklevel=3,
         )
         return None

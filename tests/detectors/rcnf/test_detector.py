@@ -39,8 +39,7 @@ def test_without_native_a_large_batch_is_scored_eagerly_in_chunks_like_single_wi
     monkeypatch.setattr(
         point_pool, "CHUNK_ELEMENTS", 3 * data[0]["points"].shape[1] * tiny_detector.config.hidden
     )
-    other = RCNFDetector(tiny_detector.config, backend="onnxruntime")
-    other.restore(tiny_detector.checkpoint())
+    other = tiny_detector.with_backend("onnxruntime")
     n = detector.EAGER_BATCH + 5
     assert isinstance(other.scorer(n), detector.NegLogLikelihood)  # the eager training form
     assert not isinstance(other.scorer(n - 6), detector.NegLogLikelihood)  # the inference form
@@ -175,14 +174,12 @@ def test_windows_score_natively_here_and_every_backend_agrees(tiny_detector, dat
     assert onnxruntime_available()  # the test extra installs it: every path is tested
     assert tiny_detector.active_backend == "native"
     assert isinstance(tiny_detector.scorer(1), NativeScorer)
-    through_onnxruntime = RCNFDetector(tiny_detector.config, backend="onnxruntime")
-    through_onnxruntime.restore(tiny_detector.checkpoint())
+    through_onnxruntime = tiny_detector.with_backend("onnxruntime")
     assert isinstance(through_onnxruntime.scorer(1), SessionScorer)
     batch = _batch(data, range(6))
     reference = tiny_detector.score(batch)
     for backend in BACKENDS:
-        other = RCNFDetector(tiny_detector.config, backend=backend)
-        other.restore(tiny_detector.checkpoint())
+        other = tiny_detector.with_backend(backend)
         np.testing.assert_allclose(other.score(batch), reference, rtol=NETWORK_SCORE_RTOL)
     assert RCNFDetector(backend="torchscript").active_backend == "torchscript"
     assert RCNFDetector(jit=False).active_backend == "eager"
