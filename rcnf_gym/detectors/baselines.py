@@ -9,9 +9,10 @@ Both score one fixed feature vector of a window (:func:`window_features`):
 Features are standardised with the training windows' per-feature mean/std (all tasks together), then
 each task gets its own model: :class:`MahalanobisDetector` the squared Mahalanobis distance to the
 task's mean under a Ledoit-Wolf shrinkage covariance (sklearn), :class:`KNNDetector` the mean
-Euclidean distance to the ``k`` nearest training windows of the task (sklearn ``NearestNeighbors``,
-on a seeded subsample of at most ``max_reference`` windows). Thresholds are the project's static
-per-task ones (:meth:`Detector.calibrate`). sklearn is imported when a detector is fitted or used.
+Euclidean distance to the ``k`` nearest training windows of the task (:func:`knn_mean_distance`, an
+exact search on a seeded subsample of at most ``max_reference`` windows). Thresholds are the
+project's static per-task ones (:meth:`Detector.calibrate`). sklearn is imported when a Mahalanobis
+detector is fitted.
 
 >>> import numpy as np
 >>> from rcnf_gym.data.windows import ArrayWindowDataset
@@ -49,6 +50,38 @@ def window_features(batch: Mapping[str, Any]) -> np.ndarray:
     pts, rs = as_numpy(batch["points"]), as_numpy(batch["robot_state"])
     motion = np.diff(pts, axis=1).mean(axis=2)  # (B, T-1, 2)
     return np.concatenate([pts[:, -1].reshape(len(pts), -1), rs[:, -1], motion.reshape(len(pts), -1)], axis=1)
+
+
+KNN_CHUNK = 256
+"""Query rows a k-NN search takes at a time (bounds its ``(rows, reference)`` distance matrix)."""
+
+
+def knn_mean_distance(
+    queries: np.ndarray, reference: np.ndarray, k: int, reference_sq: np.ndarray | None = None
+) -> np.ndarray:
+    """``(B,)``: each query's mean Euclidean distance to its ``k`` nearest rows of ``reference``.
+
+    An exact search: candidates by one matrix product (``|r|^2 - 2 q.r``, the ranking of the squared
+    distances), then the ``k`` distances recomputed from the differences, so a query's result does
+    not depend on the batch it comes in. At batch 1 it is several times faster than sklearn's
+    ``NearestNeighbors`` (no input validation or thread pool per call); ``reference_sq`` (the rows'
+    squared norms) may be passed precomputed.
+
+    >>> ref = np.array([[0.0, 0.0], [3.0, 4.0], [6.0, 8.0]])
+    >>> knn_mean_distance(np.array([[0.0, 0.0]]), ref, k=2).tolist()
+    [2.5]
+    """
+    k = min(int(k), len(reference))
+    if reference_sq is None:
+        reference_sq = np.einsum("ij,ij->i", reference, reference)
+    out = np.empty(len(queries))
+    for start in range(0, len(queries), KNN_CHUNK):
+        q = queries[start : start + KNN_CHUNK]
+        ranking = reference_sq[None] - 2.0 * (q @ reference.T)
+        nearest = np.argpartition(ranking, k - 1, axis=1)[:, :k]
+        distance = np.sqrt(((reference[nearest] - q[:, None]) ** 2).sum(axis=-1))
+        out[start : start + len(q)] = distance.mean(axis=1)
+    return out
 
 
 class FeatureBaseline(Detector):
@@ -222,11 +255,8 @@ class KNNDetector(FeatureBaseline):
         return {"reference": feats}
 
     def _score_task(self, task: str, feats: np.ndarray) -> np.ndarray:
-        nn = self._cache.get(task)
-        if nn is None:
-            from sklearn.neighbors import NearestNeighbors
-
-            ref = self.models[task]["reference"]
-            nn = self._cache[task] = NearestNeighbors(n_neighbors=min(self.k, len(ref))).fit(ref)
-        dist, _ = nn.kneighbors(feats)
-        return dist.mean(axis=1)
+        ref = self.models[task]["reference"]
+        ref_sq = self._cache.get(task)
+        if ref_sq is None:
+            ref_sq = self._cache[task] = np.einsum("ij,ij->i", ref, ref)
+        return knn_mean_distance(feats, ref, self.k, ref_sq)

@@ -87,13 +87,29 @@ def still_frames(robot_state: np.ndarray, still_step: float) -> np.ndarray:
     >>> still_frames(rs, 0.001).tolist()
     [3.0]
     """
-    eef, quat = robot_state[..., EEF], robot_state[..., QUAT]
-    step = np.linalg.norm(np.diff(eef, axis=1), axis=-1)
+    eef = robot_state[..., EEF]
+    return _still_frames(np.linalg.norm(np.diff(eef, axis=1), axis=-1), robot_state[..., QUAT], still_step)
+
+
+def _still_frames(step: np.ndarray, quat: np.ndarray, still_step: float) -> np.ndarray:
+    """:func:`still_frames` from the end effector's ``(B, T-1)`` step lengths and ``(B, T, 4)``
+    orientations."""
     turn = _turn(quat[:, 1:], quat[:, :-1])
     moving = (step >= still_step) | (turn >= STILL_TURN)  # (B, T-1)
     # steps since the last moving one (all of them if none moved)
     last = np.where(moving.any(axis=1), moving.shape[1] - 1 - np.argmax(moving[:, ::-1], axis=1), -1)
     return (moving.shape[1] - 1 - last).astype(np.float64)
+
+
+def point_mean(points: np.ndarray) -> np.ndarray:
+    """``(..., 2)``: the mean of ``(..., N, 2)`` points, as one matrix product (NumPy's mean over a
+    middle axis is several times slower at a monitor's batch of one).
+
+    >>> point_mean(np.array([[[0.0, 1.0], [2.0, 3.0]]])).tolist()
+    [[1.0, 2.0]]
+    """
+    n = points.shape[-2]
+    return np.swapaxes(points, -1, -2) @ np.full(n, 1.0 / n)
 
 
 def context_features(
@@ -105,19 +121,21 @@ def context_features(
     window = pts.shape[1]
     short = window_features({"points": pts[:, -short_window:], "robot_state": rs[:, -short_window:]})
     eef, quat, grip = rs[..., EEF], rs[..., QUAT], rs[..., GRIPPER].sum(axis=-1)
-    centre = pts.mean(axis=2)  # (B, T, 2): the objects' mean point
+    centre = point_mean(pts)  # (B, T, 2): the objects' mean point
+    # per-step lengths, once for every scale: a span's path length sums its last span - 1 steps
+    eef_step = np.linalg.norm(np.diff(eef, axis=1), axis=-1)
+    centre_step = np.linalg.norm(np.diff(centre, axis=1), axis=-1)
     columns = []
     for span in context_scales(window, short_window):
-        e, c = eef[:, -span:], centre[:, -span:]
         columns += [
-            e[:, -1] - e[:, 0],
-            np.linalg.norm(np.diff(e, axis=1), axis=-1).sum(axis=1, keepdims=True),
+            eef[:, -1] - eef[:, -span],
+            eef_step[:, window - span :].sum(axis=1, keepdims=True),
             _turn(quat[:, -1], quat[:, -span])[:, None],
             (grip[:, -1] - grip[:, -span])[:, None],
-            c[:, -1] - c[:, 0],
-            np.linalg.norm(np.diff(c, axis=1), axis=-1).sum(axis=1, keepdims=True),
+            centre[:, -1] - centre[:, -span],
+            centre_step[:, window - span :].sum(axis=1, keepdims=True),
         ]
-    columns.append(still_frames(rs, still_step)[:, None])
+    columns.append(_still_frames(eef_step, quat, still_step)[:, None])
     return np.concatenate([short, *columns], axis=1), short.shape[1]
 
 

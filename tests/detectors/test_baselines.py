@@ -13,7 +13,13 @@ from sklearn.metrics import roc_auc_score
 
 from rcnf_gym.cli import build_parser
 from rcnf_gym.detectors import CheckpointError, load
-from rcnf_gym.detectors.baselines import KNNDetector, MahalanobisDetector, window_features
+from rcnf_gym.detectors.baselines import (
+    KNN_CHUNK,
+    KNNDetector,
+    MahalanobisDetector,
+    knn_mean_distance,
+    window_features,
+)
 from rcnf_gym.errors import MissingFileError
 
 KINDS = [MahalanobisDetector, KNNDetector]
@@ -159,6 +165,26 @@ def test_knn_by_hand_and_subsample(splits):
     np.testing.assert_allclose(det.score(test), d, rtol=1e-9)
     with pytest.raises(ValueError, match="k and max_reference must be >= 1"):
         KNNDetector(k=0)
+
+
+@pytest.mark.parametrize("k", [1, 5, 40])
+def test_knn_search_is_exact_and_does_not_depend_on_the_batch(k):
+    from sklearn.neighbors import NearestNeighbors
+
+    rng = np.random.default_rng(k)
+    ref = rng.normal(size=(40, 30)) * rng.uniform(0.1, 10.0, size=30)  # k=40: the whole reference
+    queries = np.concatenate([rng.normal(size=(KNN_CHUNK + 7, 30)), ref[:3]])  # spans two chunks
+    exact = np.sort(np.linalg.norm(queries[:, None] - ref[None], axis=-1), axis=1)[:, :k].mean(axis=1)
+    batched = knn_mean_distance(queries, ref, k)
+    np.testing.assert_allclose(batched, exact, rtol=1e-12)
+    assert knn_mean_distance(ref[:1], ref, 1)[0] == 0.0  # a query on a reference row is at 0
+    # sklearn (its distances go through |q|^2 - 2q.r + |r|^2, so a query on a reference row is ~1e-7 off)
+    sklearn = NearestNeighbors(n_neighbors=k).fit(ref).kneighbors(queries)[0].mean(axis=1)
+    np.testing.assert_allclose(batched, sklearn, rtol=1e-9, atol=1e-6)
+    one_by_one = np.concatenate([knn_mean_distance(q[None], ref, k) for q in queries])
+    np.testing.assert_array_equal(one_by_one, batched)
+    # k beyond the reference means all of it
+    np.testing.assert_array_equal(knn_mean_distance(queries, ref, 100), knn_mean_distance(queries, ref, 40))
 
 
 def test_light_imports():

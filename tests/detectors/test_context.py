@@ -19,6 +19,7 @@ from rcnf_gym.detectors.context import (
     ContextKNNDetector,
     context_features,
     context_scales,
+    point_mean,
     still_frames,
 )
 from rcnf_gym.errors import BadValueError
@@ -167,6 +168,11 @@ def test_train_kind_context_uses_padded_windows(monkeypatch, tmp_path):
     )
     with pytest.raises(Exception, match="--short-window"):
         refused.func(refused)
+
+
+def test_point_mean_is_the_mean_over_the_points():
+    pts = np.random.default_rng(0).normal(size=(3, 7, 64, 2))
+    np.testing.assert_allclose(point_mean(pts), pts.mean(axis=2), rtol=1e-13, atol=1e-15)
 
 
 def test_docstring_examples():

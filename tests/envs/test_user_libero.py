@@ -22,7 +22,7 @@ def user_env():
     from rcnf_gym.envs import from_libero
 
     raw, spec = _raw_env(hard_reset=False)
-    env = from_libero(raw, settle_steps=15)
+    env = from_libero(raw, settle_steps=2)  # each step renders both cameras: ~0.1 s without a GPU
     yield env, raw, spec
     env.close()
     raw.close()
@@ -45,7 +45,7 @@ def test_observes_exactly_as_libero_env_on_the_same_seed_and_actions(user_env):
     from rcnf_gym.envs.libero_env import LiberoEnv
 
     env, raw, spec = user_env
-    ref = LiberoEnv(task=spec.name, settle_steps=15)
+    ref = LiberoEnv(task=spec.name, settle_steps=2)
     try:
         actions = np.random.default_rng(0).uniform(-1, 1, (15, 7))
         pairs = [
