@@ -24,6 +24,7 @@ MODULES = [
     "rcnf_gym.eval.offline",
     "rcnf_gym.eval.evaluate",
     "rcnf_gym.eval.reference_grid",
+    "rcnf_gym.eval.failure_prediction",
     "rcnf_gym.eval",
     "rcnf_gym.eval.live",
     "rcnf_gym.eval.live.envs",

@@ -39,7 +39,7 @@ LIVE_ONLY = (
     "num_points",
 )
 OFFLINE_ONLY = ("benchmark", "chunk_size")
-POLICY_ONLY = ("calibration", "alpha")
+POLICY_ONLY = ("calibration", "alpha", "length_matched")
 """flags of a policy-rollout benchmark (failure prediction) only"""
 LIVE_DEFAULTS = {"num_envs": 2, "tasks": "all", "episodes": 10, "split": "test", "max_steps": HORIZON}
 """What the live-only flags default to under --live (``None`` before: given without it, refused)."""
@@ -101,6 +101,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
                 calibration=args.calibration,
                 alpha=0.05 if args.alpha is None else args.alpha,
                 progress=not args.no_progress,
+                matched=bool(args.length_matched),
             )
         else:
             import importlib
@@ -228,6 +229,13 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
         "(`build-benchmark --policy RUN --split calib`), a second row each",
     )
     policy.add_argument("--alpha", type=float, default=None, help="--calibration's alpha (default: 0.05)")
+    policy.add_argument(
+        "--length-matched",
+        action="store_true",
+        default=None,
+        help="also a row each with every failed episode cut to its task's longest successful one "
+        "(a failure runs the whole horizon, a success stops soon after it succeeds)",
+    )
     dist = p.add_argument_group(
         "backend", "where scoring (offline) or the tasks' rollouts (--live) run; results are the same"
     )

@@ -15,6 +15,8 @@ their own, no anomaly injected. A detector predicts a failure when its score cro
 Successful episodes end :data:`~rcnf_gym.data.rollout.IDLE_STEPS` steps after LIBERO's predicate
 first holds, failed ones run the task's full horizon, so a failed episode gives a detector more
 frames to alarm in; that is the protocol's, and FailDetect's, own asymmetry.
+:func:`length_matched` removes it: each failed episode is cut to its task's longest successful
+episode in the same file (``evaluate --length-matched`` adds such a row for every detector).
 
 The thresholds are the detector's own (calibrated on the expert demonstrations: the paper's
 setting) or, with :func:`calibrate_on_rollouts`, recalibrated on the policy's own successful
@@ -51,6 +53,32 @@ class RolloutScores:
 
     def margin(self) -> np.ndarray:
         return np.asarray(self.scores, np.float64) - np.asarray(self.threshold, np.float64)
+
+
+def length_matched(episodes: Iterable[RolloutScores]) -> list[RolloutScores]:
+    """``episodes`` with each failed one cut to its task's longest successful episode among them
+    (a task without a success is left whole), so a failure gets no more frames to alarm in than a
+    success does.
+
+    >>> ok = RolloutScores("s", "A", True, np.zeros(3), 1.0)
+    >>> failed = RolloutScores("f", "A", False, np.array([0.0, 0.0, 0.0, 5.0]), 1.0)
+    >>> [e.length for e in length_matched([ok, failed])]
+    [3, 3]
+    """
+    episodes = list(episodes)
+    longest: dict[str, int] = {}
+    for e in episodes:
+        if e.success:
+            longest[e.task] = max(longest.get(e.task, 0), e.length)
+    out = []
+    for e in episodes:
+        cut = longest.get(e.task)
+        if e.success or cut is None or e.length <= cut:
+            out.append(e)
+            continue
+        threshold = e.threshold if np.ndim(e.threshold) == 0 else np.asarray(e.threshold)[:cut]
+        out.append(RolloutScores(e.name, e.task, e.success, e.scores[:cut], threshold))
+    return out
 
 
 def first_alarm(scores: np.ndarray, threshold: float | np.ndarray, warmup: int) -> int:
@@ -205,10 +233,12 @@ def evaluate_failure_prediction(
     calibration: str | Path | None = None,
     alpha: float = 0.05,
     progress: bool = True,
+    matched: bool = False,
 ) -> dict[str, dict[str, Any]]:
     """Every detector on the same policy rollouts: a row with its own thresholds and, with
     ``calibration`` (a policy-rollout file of the calibration init states), a row recalibrated on
-    the policy's successful rollouts there. Writes ``OUT/results.md``, ``OUT/results.json`` and a
+    the policy's successful rollouts there; with ``matched``, each row again on the
+    :func:`length_matched` episodes ("..., length-matched"). Writes ``OUT/results.md``, ``OUT/results.json`` and a
     score-curve plot per row; returns the rows by name."""
     import json
 
@@ -243,9 +273,11 @@ def evaluate_failure_prediction(
                 )
                 for e in scored
             ]
+        if matched:
+            rows |= {f"{row_name}, length-matched": length_matched(eps) for row_name, eps in rows.items()}
         for row_name, episodes in rows.items():
             results[row_name] = failure_summary(episodes, warmup)
-            slug = row_name.replace(" ", "_").replace("(", "").replace(")", "")
+            slug = row_name.replace(", ", "_").replace(" ", "_").replace("(", "").replace(")", "")
             plot_rollout_scores(
                 episodes, out / f"scores_{slug}.png", f"{row_name} on {Path(rollouts).name}", warmup
             )
@@ -255,6 +287,11 @@ def evaluate_failure_prediction(
         + (
             f"; policy-calibrated rows: thresholds from {Path(calibration).name} at alpha = {alpha}"
             if calibration
+            else ""
+        )
+        + (
+            "; length-matched rows: each failed episode cut to its task's longest successful one"
+            if matched
             else ""
         )
         + ".\n\n"

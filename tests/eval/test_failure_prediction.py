@@ -16,6 +16,7 @@ from rcnf_gym.eval.failure_prediction import (
     evaluate_failure_prediction,
     failure_summary,
     first_alarm,
+    length_matched,
 )
 
 
@@ -45,6 +46,23 @@ def test_metrics_count_alarms_per_episode_after_the_warmup():
 def test_a_time_varying_threshold_is_compared_frame_by_frame():
     band = np.array([10.0, 10.0, 1.0, 1.0])
     assert first_alarm(np.array([5.0, 5.0, 0.5, 2.0]), band, warmup=0) == 3
+
+
+def test_length_matching_cuts_failures_to_their_task_s_longest_success():
+    band = np.arange(10.0) + 1.0  # a time-varying threshold is cut with its scores
+    episodes = [
+        rollout("late", False, [0, 0, 0, 0, 0, 0, 0, 0, 20, 20], threshold=band),  # alarms only at step 8
+        rollout("early", False, [0, 5, 0, 0, 0, 0, 0, 0, 0, 0], threshold=band),
+        rollout("short", True, [0, 0, 0, 0, 0, 0]),
+        rollout("long", True, [0, 0, 0, 0, 0, 0, 0]),
+        rollout("no success", False, [0] * 9 + [20], task="B"),  # no success of B to match: kept whole
+    ]
+    matched = length_matched(episodes)
+    assert [e.length for e in matched] == [7, 7, 6, 7, 10]
+    assert np.array_equal(matched[0].threshold, band[:7]) and matched[2] is episodes[2]
+    full, cut = failure_summary(episodes, warmup=0), failure_summary(matched, warmup=0)
+    assert full["per_task"]["A"]["tpr"] == 1.0 and cut["per_task"]["A"]["tpr"] == 0.5
+    assert cut["per_task"]["B"]["tpr"] == 1.0
 
 
 def test_recalibration_on_the_policy_rollouts_uses_their_successes_only(tmp_path):
@@ -80,6 +98,7 @@ def test_evaluate_writes_a_row_per_detector_and_calibration(tmp_path, capsys):
                 str(det.parent),
                 "--calibration",
                 str(calib),
+                "--length-matched",
                 "--out",
                 str(out),
                 "--no-progress",
@@ -88,7 +107,14 @@ def test_evaluate_writes_a_row_per_detector_and_calibration(tmp_path, capsys):
         == 0
     )
     results = json.loads((out / "results.json").read_text())
-    assert set(results) == {"maha", "maha (policy-calibrated)"}
+    assert set(results) == {
+        "maha",
+        "maha (policy-calibrated)",
+        "maha, length-matched",
+        "maha (policy-calibrated), length-matched",
+    }
+    assert (out / "scores_maha_policy-calibrated_length-matched.png").is_file()
+    assert "length-matched rows" in (out / "results.md").read_text()
     own, recal = results["maha"], results["maha (policy-calibrated)"]
     assert own["tpr"] == 0.0 and own["tnr"] == 1.0  # the stand-in's own thresholds are 1e9
     assert recal["tpr"] == 1.0 and recal["failures"] == 4 and recal["successes"] == 4
@@ -104,6 +130,8 @@ def test_calibration_flags_need_a_policy_benchmark(tmp_path):
     args = ["evaluate", "--detectors", str(det.parent), "--out", str(tmp_path / "e"), "--no-progress"]
     with pytest.raises(ValueError, match="--calibration applies with a policy-rollout --benchmark only"):
         main([*args, "--benchmark", str(bench), "--calibration", str(test)])
+    with pytest.raises(ValueError, match="--length-matched applies with a policy-rollout --benchmark only"):
+        main([*args, "--benchmark", str(bench), "--length-matched"])
     with pytest.raises(WrongFileKindError, match="rollouts of the 'calib' ones"):
         evaluate_failure_prediction([det.parent], test, tmp_path / "e2", calibration=test, progress=False)
     with pytest.raises(WrongFileKindError, match="policy-rollout file for --benchmark"):
