@@ -212,6 +212,11 @@ class Detector(abc.ABC):
     before 0 repeat frame 0, what a monitor scores there) rather than on full windows only: a
     detector with a long window sets it, so that its thresholds cover an episode's first frames."""
 
+    calibration_splits_apart: ClassVar[bool] = False
+    """Whether :meth:`calibrate` keeps its two splits apart whatever ``pooled`` says (FailDetect's
+    band: its centre from ``s1``, its width from ``s2``), so that each split needs windows of every
+    task; a pooling calibration needs them in either split."""
+
     def __init__(self) -> None:
         self.thresholds: dict[str, float] = {}
         self.calibration: dict[str, Any] = {}

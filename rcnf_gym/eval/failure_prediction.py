@@ -29,6 +29,7 @@ rollouts of the calibration init states (34-39) at the same ``alpha``.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -153,7 +154,11 @@ def calibrate_on_rollouts(
     detector: Any, path: str | Path, alpha: float = 0.05, level: str = "episode"
 ) -> dict[str, float]:
     """Recalibrate ``detector`` (in place) on the successful rollouts of a policy-rollout file's
-    calibration init states: calib1 (34-36) and calib2 (37-39); returns the thresholds."""
+    calibration init states: calib1 (34-36) and calib2 (37-39); returns the thresholds.
+
+    A task needs a successful rollout in either split, or in each where the detector keeps the
+    splits apart (``calibration_splits_apart``: FailDetect's band); a policy that rarely succeeds
+    on a task may have its successes in one split only."""
     from rcnf_gym.data.demos import HDF5WindowDataset
     from rcnf_gym.data.episodes import episode_index
     from rcnf_gym.errors import WrongFileKindError
@@ -167,14 +172,21 @@ def calibrate_on_rollouts(
         s: HDF5WindowDataset(path, window, splits=[s], episodes=ok, pad_start=pad)
         for s in ("calib1", "calib2")
     }
-    tasks = set(getattr(detector, "tasks", None) or [])
-    for name, ds in splits.items():
-        have = {ds.episode_attrs[n]["task_name"] for n in ds.episode_names}
-        missing = sorted(tasks - have) if tasks else ([] if len(ds) else ["any"])
+    have = {name: {ds.episode_attrs[n]["task_name"] for n in ds.episode_names} for name, ds in splits.items()}
+    apart = getattr(detector, "calibration_splits_apart", False)
+    needed = set(getattr(detector, "tasks", None) or [])
+    groups = (
+        [(name, tasks) for name, tasks in have.items()]
+        if apart
+        else [("calib1 or calib2", set().union(*have.values()))]
+    )
+    for name, tasks in groups:
+        missing = sorted(needed - tasks) if needed else ([] if tasks else ["any"])
         if missing:
             raise WrongFileKindError(
                 path,
-                f"no successful {name} rollouts of tasks {missing}",
+                f"no successful {name} rollouts of tasks {missing}"
+                + (f" ({type(detector).__name__} calibrates on each split apart)" if apart else ""),
                 "a policy-rollout file of the calibration init states (`build-benchmark --policy RUN --split calib`)",
             )
     return detector.calibrate(splits["calib1"], splits["calib2"], alpha=alpha, level=level)
@@ -246,7 +258,7 @@ def evaluate_failure_prediction(
 
     from rcnf_gym.data.episodes import json_default
     from rcnf_gym.detectors import load
-    from rcnf_gym.errors import check_fraction
+    from rcnf_gym.errors import WrongFileKindError, check_fraction
     from rcnf_gym.eval.evaluate import checkpoint_path, detector_names
     from rcnf_gym.monitoring import detector_warmup, threshold_at
 
@@ -257,6 +269,7 @@ def evaluate_failure_prediction(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, Any]] = {}
+    not_recalibrated: dict[str, str] = {}
     names = detector_names(detectors)
     for name, path in tqdm(
         list(zip(names, detectors, strict=True)), desc="failure prediction", disable=not progress
@@ -266,13 +279,22 @@ def evaluate_failure_prediction(
         scored = score_rollouts(detector, rollouts)
         rows = {name: scored}
         if calibration is not None:
-            calibrate_on_rollouts(detector, calibration, alpha)
-            rows[f"{name} (policy-calibrated)"] = [
-                RolloutScores(
-                    e.name, e.task, e.success, e.scores, threshold_at(detector, e.task, np.arange(e.length))
-                )
-                for e in scored
-            ]
+            try:
+                calibrate_on_rollouts(detector, calibration, alpha)
+            except WrongFileKindError as exc:  # this detector only: the others' rows still come
+                warnings.warn(f"{name}: no policy-calibrated row: {exc}", stacklevel=2)
+                not_recalibrated[name] = str(exc)
+            else:
+                rows[f"{name} (policy-calibrated)"] = [
+                    RolloutScores(
+                        e.name,
+                        e.task,
+                        e.success,
+                        e.scores,
+                        threshold_at(detector, e.task, np.arange(e.length)),
+                    )
+                    for e in scored
+                ]
         if matched:
             rows |= {f"{row_name}, length-matched": length_matched(eps) for row_name, eps in rows.items()}
         for row_name, episodes in rows.items():
@@ -296,7 +318,8 @@ def evaluate_failure_prediction(
         )
         + ".\n\n"
     )
-    (out / "results.md").write_text(header + failure_table(results) + "\n")
+    notes = "".join(f"\n{name}: no policy-calibrated row ({why})\n" for name, why in not_recalibrated.items())
+    (out / "results.md").write_text(header + failure_table(results) + "\n" + notes)
     (out / "results.json").write_text(json.dumps(results, indent=1, default=json_default) + "\n")
     return results
 

@@ -79,8 +79,47 @@ def test_recalibration_on_the_policy_rollouts_uses_their_successes_only(tmp_path
     # been among them, the threshold would sit above that failure's peak
     assert threshold < min(float(e.scores.max()) for e in scored if not e.success)
     assert threshold >= max(float(e.scores[11:].max()) for e in scored if e.success) - 1e-9
-    with pytest.raises(WrongFileKindError, match="no successful calib1 rollouts"):
+    with pytest.raises(WrongFileKindError, match="no successful calib1 or calib2 rollouts"):
         calibrate_on_rollouts(load(det_path), write_policy_rollouts(tmp_path / "t2.h5", split="test"))
+
+
+def test_a_task_needs_a_successful_calibration_rollout_in_either_split_unless_they_are_kept_apart(tmp_path):
+    from rcnf_gym.detectors import load
+    from rcnf_gym.detectors.faildetect.detector import FailDetectDetector
+
+    det_path = fit_mahalanobis(tmp_path / "det")
+    only_calib2 = write_policy_rollouts(tmp_path / "calib.h5", split="calib", n=12, failed_split="calib1")
+    pooled = load(det_path)
+    assert not pooled.calibration_splits_apart and FailDetectDetector.calibration_splits_apart
+    assert calibrate_on_rollouts(pooled, only_calib2)["TASK_A"] > 0  # calib2's successes suffice
+    apart = load(det_path)
+    apart.calibration_splits_apart = True  # as FailDetect's band: centre from calib1, width from calib2
+    with pytest.raises(WrongFileKindError, match=r"no successful calib1 rollouts of tasks \['TASK_A'\]"):
+        calibrate_on_rollouts(apart, only_calib2)
+    none = write_policy_rollouts(tmp_path / "none.h5", split="calib", n=2, failed_split="calib1")
+    with pytest.raises(WrongFileKindError, match="no successful calib1 or calib2 rollouts"):
+        calibrate_on_rollouts(load(det_path), none)
+
+
+def test_a_detector_that_cannot_be_recalibrated_keeps_its_own_row(tmp_path, monkeypatch):
+    import rcnf_gym.eval.failure_prediction as fp
+
+    det = fit_mahalanobis(tmp_path / "maha")
+    test = write_policy_rollouts(tmp_path / "test.h5", n=8)
+    calib = write_policy_rollouts(tmp_path / "calib.h5", split="calib", n=12, failed_split="calib1")
+    original = fp.calibrate_on_rollouts
+
+    def kept_apart(detector, path, alpha=0.05, level="episode"):
+        detector.calibration_splits_apart = True
+        return original(detector, path, alpha, level)
+
+    monkeypatch.setattr(fp, "calibrate_on_rollouts", kept_apart)
+    with pytest.warns(UserWarning, match="maha: no policy-calibrated row"):
+        results = evaluate_failure_prediction(
+            [det.parent], test, tmp_path / "e", calibration=calib, progress=False
+        )
+    assert set(results) == {"maha"}
+    assert "maha: no policy-calibrated row" in (tmp_path / "e" / "results.md").read_text()
 
 
 def test_evaluate_writes_a_row_per_detector_and_calibration(tmp_path, capsys):

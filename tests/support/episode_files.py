@@ -68,10 +68,12 @@ def fit_mahalanobis(out, calibrated=True, seed=10, tasks=("TASK_A",)):
     return det.save(out if out.suffix == ".pt" else out / "model.pt")
 
 
-def write_policy_rollouts(path, split="test", n=6, tasks=("TASK_A",), jump=0.8, failures=True):
+def write_policy_rollouts(
+    path, split="test", n=6, tasks=("TASK_A",), jump=0.8, failures=True, failed_split=None
+):
     """A policy-rollout file (``build-benchmark --policy``'s layout) of ``n`` episodes per task on
     ``split``'s init states; with ``failures``, every other one failed, its points moving by
-    ``jump`` from frame 15 on."""
+    ``jump`` from frame 15 on; every episode of the init-state split ``failed_split`` fails too."""
     from rcnf_gym.data.episodes import write_episode_file
     from rcnf_gym.data.jobs import split_of
     from rcnf_gym.data.policy_rollouts import POLICY_BENCHMARK, POLICY_SPLITS
@@ -82,7 +84,7 @@ def write_policy_rollouts(path, split="test", n=6, tasks=("TASK_A",), jump=0.8, 
         for k in range(n):
             init = pool[k % len(pool)]
             ep = fake_episode(30, task=task, seed=500 + 10 * i + k, split=split_of(init), init_state_id=init)
-            failed = failures and k % 2 == 1
+            failed = (failures and k % 2 == 1) or split_of(init) == failed_split
             if failed:
                 ep["points"][15:] += jump
             ep["attrs"]["success"] = not failed

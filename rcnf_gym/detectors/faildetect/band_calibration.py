@@ -10,7 +10,7 @@ with the checkpoint or the exported file.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -23,6 +23,7 @@ class BandCalibrated:
 
     thresholds: dict[str, float]
     calibration: dict[str, Any]
+    calibration_splits_apart: ClassVar[bool] = True
 
     def score_episodes(self, dataset: WindowDataset, batch_size: int = 256) -> dict[str, list]:
         """Per task, one ``(t, scores)`` curve per episode of ``dataset`` (windows need ``episode``, ``t``)."""
