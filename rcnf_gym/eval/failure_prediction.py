@@ -175,11 +175,7 @@ def calibrate_on_rollouts(
     have = {name: {ds.episode_attrs[n]["task_name"] for n in ds.episode_names} for name, ds in splits.items()}
     apart = getattr(detector, "calibration_splits_apart", False)
     needed = set(getattr(detector, "tasks", None) or [])
-    groups = (
-        [(name, tasks) for name, tasks in have.items()]
-        if apart
-        else [("calib1 or calib2", set().union(*have.values()))]
-    )
+    groups = list(have.items()) if apart else [("calib1 or calib2", set().union(*have.values()))]
     for name, tasks in groups:
         missing = sorted(needed - tasks) if needed else ([] if tasks else ["any"])
         if missing:
