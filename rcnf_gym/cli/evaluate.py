@@ -40,7 +40,10 @@ LIVE_ONLY = (
 )
 OFFLINE_ONLY = ("benchmark", "chunk_size")
 POLICY_ONLY = ("calibration", "alpha", "length_matched")
-"""flags of a policy-rollout benchmark (failure prediction) only"""
+"""flags of a policy-rollout benchmark (failure prediction) only; ``--calibration`` and ``--alpha``
+also with ``--live --policy``"""
+LIVE_POLICY = ("calibration", "alpha")
+"""flags of a live evaluation around a learned policy (``--live --policy``)"""
 LIVE_DEFAULTS = {"num_envs": 2, "tasks": "all", "episodes": 10, "split": "test", "max_steps": HORIZON}
 """What the live-only flags default to under --live (``None`` before: given without it, refused)."""
 
@@ -56,7 +59,9 @@ def run_evaluate(args: argparse.Namespace) -> int:
         not args.live, set_flags(args, OFFLINE_ONLY), "without --live (offline, from a benchmark file)"
     )
     refuse_unless(args.backend == "ray", set_flags(args, ["ray_address"]), "with --backend ray")
-    refuse_unless(not args.live, set_flags(args, POLICY_ONLY), "with a policy-rollout --benchmark")
+    if args.live:
+        refuse_unless(args.policy is not None, set_flags(args, LIVE_POLICY), "with --live --policy RUN")
+        refuse_unless(False, set_flags(args, ["length_matched"]), "with a policy-rollout --benchmark")
     detector_names(args.detectors)  # two detectors of one name: refused before any work
     output_dir(args.out)
     if args.live:
@@ -85,6 +90,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
                 backend=backend,
                 unverified=args.include_unverified,
                 progress=not args.no_progress,
+                calibration=args.calibration,
+                alpha=0.05 if args.alpha is None else args.alpha,
             )
         elif _is_policy_rollouts(args.benchmark):
             from rcnf_gym.eval.failure_prediction import evaluate_failure_prediction
@@ -220,7 +227,8 @@ def add_evaluate_parser(sub: Any) -> argparse.ArgumentParser:
     policy = p.add_argument_group(
         "failure prediction",
         "a --benchmark of a learned policy's own rollouts (`build-benchmark --policy`): each detector "
-        "predicts the failed episodes (TPR, TNR, when it first alarms)",
+        "predicts the failed episodes (TPR, TNR, when it first alarms); --calibration and --alpha "
+        "also with --live --policy RUN",
     )
     policy.add_argument(
         "--calibration",

@@ -188,6 +188,44 @@ def calibrate_on_rollouts(
     return detector.calibrate(splits["calib1"], splits["calib2"], alpha=alpha, level=level)
 
 
+POLICY_CALIBRATED = "{} (policy-calibrated)"
+"""The row name of a detector recalibrated on a policy's calibration rollouts."""
+
+
+def policy_calibrated(
+    detectors: Mapping[str, Any], calibration: str | Path, alpha: float = 0.05
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """Copies of ``detectors`` recalibrated (:func:`calibrate_on_rollouts`) on the successful
+    rollouts of a policy's calibration file, under their row names (``"NAME (policy-calibrated)"``),
+    and, for a detector that cannot be recalibrated there, why: it keeps only its own row.
+
+    The originals keep their thresholds; a :class:`~rcnf_gym.detectors.Detector` is copied through
+    its checkpoint bytes, anything else with :func:`copy.deepcopy`."""
+    import copy
+
+    from rcnf_gym.detectors.base import Detector, from_bytes
+    from rcnf_gym.errors import WrongFileKindError
+
+    copies: dict[str, Any] = {}
+    refused: dict[str, str] = {}
+    for name, detector in detectors.items():
+        twin = from_bytes(detector.to_bytes()) if isinstance(detector, Detector) else copy.deepcopy(detector)
+        try:
+            calibrate_on_rollouts(twin, calibration, alpha)
+        except WrongFileKindError as exc:  # this detector only: the others' rows still come
+            warnings.warn(f"{name}: no policy-calibrated row: {exc}", stacklevel=2)
+            refused[name] = str(exc)
+        else:
+            copies[POLICY_CALIBRATED.format(name)] = twin
+    return copies, refused
+
+
+def not_recalibrated_notes(refused: Mapping[str, str]) -> str:
+    """The lines ``results.md`` ends with, one per detector :func:`policy_calibrated` could not
+    recalibrate."""
+    return "".join(f"\n{name}: no policy-calibrated row ({why})\n" for name, why in refused.items())
+
+
 def failure_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     """One markdown row per detector (and calibration)."""
     lines = [
@@ -254,7 +292,7 @@ def evaluate_failure_prediction(
 
     from rcnf_gym.data.episodes import json_default
     from rcnf_gym.detectors import load
-    from rcnf_gym.errors import WrongFileKindError, check_fraction
+    from rcnf_gym.errors import check_fraction
     from rcnf_gym.eval.evaluate import checkpoint_path, detector_names
     from rcnf_gym.monitoring import detector_warmup, threshold_at
 
@@ -275,19 +313,12 @@ def evaluate_failure_prediction(
         scored = score_rollouts(detector, rollouts)
         rows = {name: scored}
         if calibration is not None:
-            try:
-                calibrate_on_rollouts(detector, calibration, alpha)
-            except WrongFileKindError as exc:  # this detector only: the others' rows still come
-                warnings.warn(f"{name}: no policy-calibrated row: {exc}", stacklevel=2)
-                not_recalibrated[name] = str(exc)
-            else:
-                rows[f"{name} (policy-calibrated)"] = [
+            copies, refused = policy_calibrated({name: detector}, calibration, alpha)
+            not_recalibrated |= refused
+            for row_name, twin in copies.items():
+                rows[row_name] = [
                     RolloutScores(
-                        e.name,
-                        e.task,
-                        e.success,
-                        e.scores,
-                        threshold_at(detector, e.task, np.arange(e.length)),
+                        e.name, e.task, e.success, e.scores, threshold_at(twin, e.task, np.arange(e.length))
                     )
                     for e in scored
                 ]
@@ -314,8 +345,9 @@ def evaluate_failure_prediction(
         )
         + ".\n\n"
     )
-    notes = "".join(f"\n{name}: no policy-calibrated row ({why})\n" for name, why in not_recalibrated.items())
-    (out / "results.md").write_text(header + failure_table(results) + "\n" + notes)
+    (out / "results.md").write_text(
+        header + failure_table(results) + "\n" + not_recalibrated_notes(not_recalibrated)
+    )
     (out / "results.json").write_text(json.dumps(results, indent=1, default=json_default) + "\n")
     return results
 

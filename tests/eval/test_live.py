@@ -288,3 +288,98 @@ def test_the_eval_package_exports_both_evaluations_and_live_is_split_along_its_j
         module = importlib.import_module(f"rcnf_gym.eval.live.{name}")
         assert len(inspect.getsource(module).splitlines()) < 250, name  # one job, one screenful or so
     assert {"make_live_env", "run_live", "live_task", "LiveEpisode", "split_evenly"} <= set(live.__all__)
+
+
+def test_live_policy_calibration_adds_a_row_of_the_same_scores_at_the_policy_s_thresholds(
+    tmp_path, monkeypatch
+):
+    """``evaluate_live(calibration=...)``: each detector's scores again against thresholds
+    recalibrated on the policy's successful calibration rollouts; the detector keeps its own."""
+    from episode_files import fit_mahalanobis, write_policy_rollouts
+
+    import rcnf_gym.eval.live as live
+    from rcnf_gym.detectors import load
+    from rcnf_gym.errors import WrongFileKindError
+    from rcnf_gym.eval.failure_prediction import calibrate_on_rollouts
+    from rcnf_gym.eval.metrics import EpisodeScores
+
+    path = fit_mahalanobis(tmp_path / "maha")  # its own thresholds: 1e9
+    calib = write_policy_rollouts(tmp_path / "calib.h5", split="calib", n=12, failures=False)
+    policy_threshold = calibrate_on_rollouts(load(path), calib)["TASK_A"]
+    labels = np.r_[np.zeros(20), np.ones(20)].astype(np.int64)
+    base = np.full(40, 0.5 * policy_threshold)
+
+    def episode(name, anomaly, scores):
+        return EpisodeScores(
+            name, "TASK_A", anomaly, scores, labels if anomaly else 0 * labels, 1e9, 20 if anomaly else -1
+        )
+
+    calls = []
+
+    def fake_run_live(detectors, jobs, threshold=None, **kwargs):
+        calls.append(sorted(detectors))
+        scored = [
+            episode("n", "", base),
+            episode("a", "push", np.r_[base[:20], np.full(20, 3 * policy_threshold)]),
+        ]
+        return {name: scored for name in detectors}, []
+
+    monkeypatch.setattr(live, "run_live", fake_run_live)
+    detector = load(path)
+    results = evaluate_live(
+        {"maha": detector}, tmp_path / "e", jobs=[EpisodeJob(5, 40, 1)], calibration=calib, progress=False
+    )
+    assert calls == [["maha"]]  # rolled out and scored once
+    assert detector.thresholds["TASK_A"] == 1e9  # the detector passed in keeps its own
+    own, recal = results["maha"]["push"], results["maha (policy-calibrated)"]["push"]
+    assert own["auc"] == recal["auc"] == 1.0  # the same scores
+    assert own["tpr"] == 0.0 and recal["tpr"] == 1.0 and recal["tnr"] == 1.0
+    md = (tmp_path / "e" / "results.md").read_text()
+    assert "maha (policy-calibrated)" in md and "thresholds from calib.h5 at alpha = 0.05" in md
+
+    with pytest.raises(WrongFileKindError, match="rollouts of the 'calib' ones"):  # before any rollout
+        evaluate_live(
+            {"maha": detector},
+            tmp_path / "e2",
+            jobs=[EpisodeJob(5, 40, 1)],
+            calibration=write_policy_rollouts(tmp_path / "t.h5"),
+            progress=False,
+        )
+    assert len(calls) == 1
+    only_calib2 = write_policy_rollouts(tmp_path / "c2.h5", split="calib", n=12, failed_split="calib1")
+    # as FailDetect's band (a class setting: the copies have it too): not recalibrated there
+    monkeypatch.setattr(type(detector), "calibration_splits_apart", True)
+    with pytest.warns(UserWarning, match="maha: no policy-calibrated row"):
+        results = evaluate_live(
+            {"maha": detector},
+            tmp_path / "e3",
+            jobs=[EpisodeJob(5, 40, 1)],
+            calibration=only_calib2,
+            progress=False,
+        )
+    assert set(results) == {"maha"}
+    assert "maha: no policy-calibrated row" in (tmp_path / "e3" / "results.md").read_text()
+
+
+def test_cli_live_calibration_needs_a_policy(monkeypatch, tmp_path):
+    import rcnf_gym.cli.evaluate as cli_evaluate
+    import rcnf_gym.eval.live as live
+    from rcnf_gym.cli import main
+
+    argv = ["evaluate", "--live", "--detectors", "runs/a", "--out", str(tmp_path), "--calibration", "c.h5"]
+    with pytest.raises(ValueError, match="--calibration applies with --live --policy RUN only"):
+        main(argv)
+    with pytest.raises(ValueError, match="--length-matched applies with a policy-rollout --benchmark only"):
+        main([*argv[:-2], "--policy", "runs/p", "--length-matched"])
+    seen = {}
+
+    def fake(detectors, out_dir, **kwargs):
+        seen.update(kwargs)
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "results.md").write_text("table\n")
+        return {}
+
+    monkeypatch.setattr(live, "evaluate_live", fake)
+    monkeypatch.setattr(cli_evaluate, "_policy_factory", lambda args: "policy")
+    assert main([*argv, "--policy", "runs/p", "--alpha", "0.1"]) == 0
+    assert (seen["calibration"], seen["alpha"], seen["policy_factory"]) == ("c.h5", 0.1, "policy")

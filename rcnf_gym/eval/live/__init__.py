@@ -27,14 +27,17 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
+import numpy as np
 
 from rcnf_gym.data.collect import MAX_STEPS, EpisodeJob
 from rcnf_gym.data.episodes import json_default
 from rcnf_gym.data.wrong_task import WRONG_TASK, WRONG_TASK_BENCHMARK
+from rcnf_gym.eval.failure_prediction import POLICY_CALIBRATED
 from rcnf_gym.eval.live.envs import (
     FETCH_LIVE_ENV_ID,
     LIVE_ENV_ID,
@@ -50,7 +53,7 @@ from rcnf_gym.eval.live.envs import (
 )
 from rcnf_gym.eval.live.episodes import LiveEpisode
 from rcnf_gym.eval.live.parallel import live_task, run_live, scored_episodes
-from rcnf_gym.monitoring import detector_warmup
+from rcnf_gym.monitoring import detector_warmup, threshold_at
 
 if TYPE_CHECKING:
     from rcnf_gym.eval.backends import Backend
@@ -93,6 +96,8 @@ def evaluate_live(
     split: str | None = None,
     wrong_task_factory: WrongTaskFactory | None = None,
     unverified: bool = False,
+    calibration: str | Path | None = None,
+    alpha: float = 0.05,
 ) -> dict:
     """The offline evaluation's tables, JSON and plots, from live rollouts of the benchmark's jobs.
 
@@ -102,6 +107,11 @@ def evaluate_live(
     ``jobs``, it is read off their init states, and a ``split`` that disagrees is a ``ValueError``.
     Wrong-task jobs (``wrong_task_jobs``) give the wrong-task rollouts' tables; they cannot be
     mixed with the benchmark's env anomalies in one evaluation.
+    ``calibration``: a policy-rollout file of the calibration init states (``build-benchmark
+    --policy RUN --split calib``): each detector gets a second row, ``"NAME (policy-calibrated)"``,
+    the same scores against thresholds recalibrated at ``alpha`` on the policy's successful
+    rollouts there (:func:`~rcnf_gym.eval.failure_prediction.policy_calibrated`), so that the
+    per-episode rates measure the anomaly rather than the policy's distance from the experts.
     Also writes ``live_episodes.json``: every episode's job, sub-env, length, ``t_anomaly``,
     parameters and whether it was kept (and why not). Returns the results.
     """
@@ -113,6 +123,14 @@ def evaluate_live(
 
         names = check_detectors(detectors, calibrated=threshold is None)  # there, calibrated, named once
         detectors = {name: load(checkpoint_path(p)) for name, p in zip(names, detectors, strict=True)}
+    copies, refused = {}, {}
+    if calibration is not None:
+        from rcnf_gym.errors import check_fraction
+        from rcnf_gym.eval.failure_prediction import check_policy_rollouts, policy_calibrated
+
+        check_fraction("--alpha", alpha)
+        check_policy_rollouts(calibration, "--calibration", split="calib")
+        copies, refused = policy_calibrated(detectors, calibration, alpha)
     from rcnf_gym.data.benchmark import benchmark_jobs, jobs_split
 
     if jobs is None:
@@ -144,9 +162,26 @@ def evaluate_live(
         wrong_task_factory=wrong_task_factory,
         unverified=unverified,
     )
-    warmups = {name: detector_warmup(d) for name, d in detectors.items()}
-    ablations = [name for name, d in detectors.items() if is_rcnf(d)]
+    for name in list(scored):  # the same scores, the recalibrated thresholds
+        twin = copies.get(POLICY_CALIBRATED.format(name))
+        if twin is not None:
+            scored[POLICY_CALIBRATED.format(name)] = [
+                replace(e, threshold=threshold_at(twin, e.task, np.arange(len(e.scores))))
+                for e in scored[name]
+            ]
+    every = {**detectors, **copies}
+    warmups = {name: detector_warmup(every[name]) for name in scored}
+    ablations = [name for name in scored if is_rcnf(every[name])]
     results = write_evaluation(scored, warmups, out_dir, ablations, split=split, benchmark=benchmark)
+    if calibration is not None:
+        from rcnf_gym.eval.failure_prediction import not_recalibrated_notes
+
+        md = Path(out_dir) / "results.md"
+        md.write_text(
+            md.read_text()
+            + f"\npolicy-calibrated rows: thresholds from {Path(calibration).name} at alpha = {alpha}\n"
+            + not_recalibrated_notes(refused)
+        )
     path = Path(out_dir) / "live_episodes.json"
     path.write_text(json.dumps([e.summary() for e in records], indent=1, default=json_default))
     return results
