@@ -128,9 +128,10 @@ def test_live_and_offline_evaluation_agree_on_the_book_task(tmp_path, monkeypatc
     assert [r["sub_env"] for r in records] == [0, 1, 0, 1] and all(r["kept"] for r in records)
 
 
-def test_cli_evaluate_live_passes_its_arguments(monkeypatch, tmp_path):
+@pytest.fixture
+def live_calls(monkeypatch):
+    """``evaluate_live`` replaced by a recorder of what the CLI passes it."""
     import rcnf_gym.eval.live as live
-    from rcnf_gym.cli import main
 
     seen = {}
 
@@ -141,6 +142,12 @@ def test_cli_evaluate_live_passes_its_arguments(monkeypatch, tmp_path):
         return {}
 
     monkeypatch.setattr(live, "evaluate_live", fake)
+    return seen
+
+
+def test_cli_evaluate_live_passes_its_arguments(live_calls, tmp_path):
+    from rcnf_gym.cli import main
+
     argv = [
         "evaluate",
         "--live",
@@ -154,9 +161,12 @@ def test_cli_evaluate_live_passes_its_arguments(monkeypatch, tmp_path):
         "100",
     ]
     assert main([*argv, "--detectors", "runs/a", "runs/b", "--out", str(tmp_path)]) == 0
-    assert seen["detectors"] == ["runs/a", "runs/b"] and seen["out_dir"] == str(tmp_path)
-    assert seen["tasks"] == [5, 2] and seen["episodes"] == 2 and seen["num_envs"] == 3
-    assert seen["max_steps"] == 100 and seen["env_kwargs"] == {"point_source": "geometry", "num_points": 64}
+    assert live_calls["detectors"] == ["runs/a", "runs/b"] and live_calls["out_dir"] == str(tmp_path)
+    assert live_calls["tasks"] == [5, 2] and live_calls["episodes"] == 2 and live_calls["num_envs"] == 3
+    assert live_calls["max_steps"] == 100 and live_calls["env_kwargs"] == {
+        "point_source": "geometry",
+        "num_points": 64,
+    }
 
 
 @pytest.mark.parametrize("bad", [{"num_envs": 0}, {"vectorization": "threads"}, {"max_steps": 0}])
@@ -253,24 +263,14 @@ def test_live_wrong_task_jobs_need_a_policy_that_says_where_it_parted(tmp_path):
         evaluate_live({"d": StepDetector()}, tmp_path, jobs=mixed, progress=False)
 
 
-def test_cli_evaluate_live_wrong_task_runs_the_wrong_task_jobs(monkeypatch, tmp_path):
-    import rcnf_gym.eval.live as live
+def test_cli_evaluate_live_wrong_task_runs_the_wrong_task_jobs(live_calls, tmp_path):
     from rcnf_gym.cli import main
     from rcnf_gym.data.wrong_task import wrong_task_jobs
     from rcnf_gym.errors import ConflictingOptionsError
 
-    seen = {}
-
-    def fake(detectors, out_dir, **kwargs):
-        seen.update(kwargs)
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-        (Path(out_dir) / "results.md").write_text("table\n")
-        return {}
-
-    monkeypatch.setattr(live, "evaluate_live", fake)
     argv = ["evaluate", "--live", "--wrong-task", "--episodes", "2", "--split", "val"]
     assert main([*argv, "--detectors", "runs/a", "--out", str(tmp_path)]) == 0
-    assert seen["jobs"] == wrong_task_jobs(2, split="val") and seen["split"] == "val"
+    assert live_calls["jobs"] == wrong_task_jobs(2, split="val") and live_calls["split"] == "val"
     with pytest.raises(ConflictingOptionsError, match="book task .5. only.*'3'"):
         main([*argv, "--tasks", "3", "--detectors", "runs/a", "--out", str(tmp_path)])
 
@@ -361,9 +361,8 @@ def test_live_policy_calibration_adds_a_row_of_the_same_scores_at_the_policy_s_t
     assert "maha: no policy-calibrated row" in (tmp_path / "e3" / "results.md").read_text()
 
 
-def test_cli_live_calibration_needs_a_policy(monkeypatch, tmp_path):
+def test_cli_live_calibration_needs_a_policy(live_calls, monkeypatch, tmp_path):
     import rcnf_gym.cli.evaluate as cli_evaluate
-    import rcnf_gym.eval.live as live
     from rcnf_gym.cli import main
 
     argv = ["evaluate", "--live", "--detectors", "runs/a", "--out", str(tmp_path), "--calibration", "c.h5"]
@@ -371,15 +370,10 @@ def test_cli_live_calibration_needs_a_policy(monkeypatch, tmp_path):
         main(argv)
     with pytest.raises(ValueError, match="--length-matched applies with a policy-rollout --benchmark only"):
         main([*argv[:-2], "--policy", "runs/p", "--length-matched"])
-    seen = {}
-
-    def fake(detectors, out_dir, **kwargs):
-        seen.update(kwargs)
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-        (Path(out_dir) / "results.md").write_text("table\n")
-        return {}
-
-    monkeypatch.setattr(live, "evaluate_live", fake)
     monkeypatch.setattr(cli_evaluate, "_policy_factory", lambda args: "policy")
     assert main([*argv, "--policy", "runs/p", "--alpha", "0.1"]) == 0
-    assert (seen["calibration"], seen["alpha"], seen["policy_factory"]) == ("c.h5", 0.1, "policy")
+    assert (live_calls["calibration"], live_calls["alpha"], live_calls["policy_factory"]) == (
+        "c.h5",
+        0.1,
+        "policy",
+    )
