@@ -85,7 +85,8 @@ def describe(step: Step) -> str:
     if step.stage == "reference":
         return f"reference {s['detector']} on {s['data']} (k {s['k']}, reach {s['reach']}) -> {s['out']}"
     if step.stage == "evaluate":
-        return f"evaluate {len(s['detectors'])} detectors on {s['benchmark']} -> {s['out']}/results.md"
+        n = len(s["detectors"])
+        return f"evaluate {n} detector{'s' * (n != 1)} on {s['benchmark']} -> {s['out']}/results.md"
     return f"plot {s['kind']} of {', '.join(s['detectors'])} from {s['results']} -> {s['out']}"
 
 

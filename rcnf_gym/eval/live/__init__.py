@@ -171,7 +171,7 @@ def evaluate_live(
             ]
     every = {**detectors, **copies}
     warmups = {name: detector_warmup(every[name]) for name in scored}
-    ablations = [name for name in scored if is_rcnf(every[name])]
+    ablations = [name for name, d in detectors.items() if is_rcnf(d)]  # Table 2: each RC-NF once
     results = write_evaluation(scored, warmups, out_dir, ablations, split=split, benchmark=benchmark)
     if calibration is not None:
         from rcnf_gym.eval.failure_prediction import not_recalibrated_notes
