@@ -326,9 +326,8 @@ def test_live_policy_calibration_adds_a_row_of_the_same_scores_at_the_policy_s_t
 
     monkeypatch.setattr(live, "run_live", fake_run_live)
     detector = load(path)
-    results = evaluate_live(
-        {"maha": detector}, tmp_path / "e", jobs=[EpisodeJob(5, 40, 1)], calibration=calib, progress=False
-    )
+    jobs = [EpisodeJob(5, 40, 1)]
+    results = evaluate_live({"maha": detector}, tmp_path / "e", jobs=jobs, calibration=calib, progress=False)
     assert calls == [["maha"]]  # rolled out and scored once
     assert detector.thresholds["TASK_A"] == 1e9  # the detector passed in keeps its own
     own, recal = results["maha"]["push"], results["maha (policy-calibrated)"]["push"]
@@ -341,10 +340,12 @@ def test_live_policy_calibration_adds_a_row_of_the_same_scores_at_the_policy_s_t
         evaluate_live(
             {"maha": detector},
             tmp_path / "e2",
-            jobs=[EpisodeJob(5, 40, 1)],
+            jobs=jobs,
             calibration=write_policy_rollouts(tmp_path / "t.h5"),
             progress=False,
         )
+    with pytest.raises(ValueError, match="give one of them"):
+        evaluate_live({"maha": detector}, tmp_path / "e4", jobs=jobs, threshold=1.0, calibration=calib)
     assert len(calls) == 1
     only_calib2 = write_policy_rollouts(tmp_path / "c2.h5", split="calib", n=12, failed_split="calib1")
     # as FailDetect's band (a class setting: the copies have it too): not recalibrated there
@@ -353,7 +354,7 @@ def test_live_policy_calibration_adds_a_row_of_the_same_scores_at_the_policy_s_t
         results = evaluate_live(
             {"maha": detector},
             tmp_path / "e3",
-            jobs=[EpisodeJob(5, 40, 1)],
+            jobs=jobs,
             calibration=only_calib2,
             progress=False,
         )

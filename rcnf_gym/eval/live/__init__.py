@@ -124,6 +124,11 @@ def evaluate_live(
         names = check_detectors(detectors, calibrated=threshold is None)  # there, calibrated, named once
         detectors = {name: load(checkpoint_path(p)) for name, p in zip(names, detectors, strict=True)}
     copies, refused = {}, {}
+    if calibration is not None and threshold is not None:
+        raise ValueError(
+            f"threshold={threshold!r} and calibration={str(calibration)!r}: the policy-calibrated rows "
+            "take their thresholds from the calibration file; give one of them"
+        )
     if calibration is not None:
         from rcnf_gym.errors import check_fraction
         from rcnf_gym.eval.failure_prediction import check_policy_rollouts, policy_calibrated
